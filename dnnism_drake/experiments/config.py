@@ -1,0 +1,122 @@
+"""Config dataclasses to and from YAML (``pydrake.common.yaml``), with dotted overrides.
+
+Conventions for every experiment config:
+
+* a ``@dataclasses.dataclass`` whose fields all have defaults (``yaml_load_typed`` starts
+  from the default object);
+* a ``duration: float`` field in seconds (``--duration`` sets it);
+* an optional ``validate(self)`` method that raises :class:`ConfigError` naming the
+  field, the value and what is allowed. :func:`validate_config` calls it on the config
+  and on every nested dataclass.
+* every parameter the dissertation omits is a named field whose docstring line gives
+  the reason for its default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from pathlib import Path
+
+from dnnism_drake.errors import ConfigError
+
+
+def _yaml():
+    from pydrake.common import yaml  # lazy: keep `import dnnism_drake` light
+
+    return yaml
+
+
+def _clean_drake_message(err: Exception) -> str:
+    text = str(err).strip().splitlines()[0] if str(err).strip() else repr(err)
+    return re.sub(r"\s+", " ", text)
+
+
+def load_config(schema, *, filename: str | Path | None = None, data: str | None = None,
+                child_name: str | None = None, defaults=None):
+    """Loads a config of type ``schema`` from a YAML file or string (typed, strict)."""
+    yaml = _yaml()
+    if filename is not None and not Path(filename).is_file():
+        raise ConfigError(f"config file {str(filename)!r} does not exist")
+    kwargs = dict(schema=schema, child_name=child_name)
+    if defaults is not None:
+        kwargs["defaults"] = defaults
+    try:
+        if filename is not None:
+            cfg = yaml.yaml_load_typed(filename=str(filename), **kwargs)
+        else:
+            cfg = yaml.yaml_load_typed(data=data or "{}", **kwargs)
+    except RuntimeError as err:
+        raise ConfigError(f"{schema.__name__}: {_clean_drake_message(err)}") from None
+    validate_config(cfg)
+    return cfg
+
+
+def dump_config(config) -> str:
+    """Returns the fully resolved config as YAML text."""
+    return _yaml().yaml_dump_typed(config)
+
+
+def _field_names(obj) -> list[str]:
+    return [f.name for f in dataclasses.fields(obj)]
+
+
+def _resolve(config, dotted: str):
+    """Checks that the dotted path names a field; returns the current value."""
+    obj = config
+    parts = dotted.split(".")
+    for i, part in enumerate(parts):
+        if not dataclasses.is_dataclass(obj):
+            prefix = ".".join(parts[:i])
+            raise ConfigError(f"unknown field {dotted!r}: {prefix!r} has no sub-fields")
+        names = _field_names(obj)
+        if part not in names:
+            where = ".".join(parts[:i]) or type(config).__name__
+            raise ConfigError(f"unknown field {dotted!r}: {where} has fields {names}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def apply_overrides(config, overrides: list[str]):
+    """Returns a copy of ``config`` with ``dotted.key=value`` overrides applied.
+
+    Values are YAML scalars or flow collections (``rho=0.5``, ``x0=[0, 0]``,
+    ``net={width: 8}``). Unknown fields and wrong types raise ConfigError.
+    """
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like dotted.key=value")
+        key, value = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ConfigError(f"override {item!r} has an empty key")
+        _resolve(config, key)
+        parts = key.split(".")
+        text = ""
+        for depth, part in enumerate(parts[:-1]):
+            text += "  " * depth + f"{part}:\n"
+        text += "  " * (len(parts) - 1) + f"{parts[-1]}: {value}\n"
+        try:
+            config = _yaml().yaml_load_typed(schema=type(config), data=text, defaults=config)
+        except RuntimeError as err:
+            raise ConfigError(f"bad value in --set {item}: {_clean_drake_message(err)}") from None
+    validate_config(config)
+    return config
+
+
+def validate_config(config) -> None:
+    """Calls ``validate()`` on the config and on each nested dataclass (depth first)."""
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if dataclasses.is_dataclass(value):
+            validate_config(value)
+        if isinstance(value, float) and math.isnan(value):
+            raise ConfigError(f"{type(config).__name__}.{f.name}=nan is not allowed")
+    if hasattr(config, "duration"):
+        d = config.duration
+        if not (isinstance(d, (int, float)) and math.isfinite(d) and d > 0):
+            raise ConfigError(f"{type(config).__name__}.duration={d!r} must be > 0 seconds")
+    validate = getattr(config, "validate", None)
+    if callable(validate):
+        validate()
