@@ -42,3 +42,16 @@ def test_opencv_headless_solves_a_pose():
     assert ok
     np.testing.assert_allclose(t.ravel(), tvec, atol=1e-6)
 
+
+
+
+def test_panda_model_references_no_remote_package():
+    """Our Panda model names no package:// URI, so parsing it never triggers a download.
+
+    (Drake fetches package://drake_models from the internet on first use; this machine and
+    CI are offline, so every station-building test would fail too, but this says why.)
+    """
+    from dnnism_drake.plants.panda.model import generate_panda_urdf
+
+    for options in ({}, {"hand": True}):
+        assert "package://" not in generate_panda_urdf(**options)

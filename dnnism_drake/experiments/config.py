@@ -33,10 +33,37 @@ def _clean_drake_message(err: Exception) -> str:
     return re.sub(r"\s+", " ", text)
 
 
+# pydrake.common.yaml raises these on a value of the wrong type (ValueError: "could not
+# convert string to float", TypeError: "'float' object is not iterable", AssertionError: a
+# scalar given for a nested dataclass), besides RuntimeError.
+_YAML_ERRORS = (RuntimeError, ValueError, TypeError, AssertionError)
+
+
+def _check_schema(schema) -> None:
+    """pydrake.common.yaml reads ``field.type`` literally: string annotations (from
+    ``from __future__ import annotations``) make it misread every field."""
+    for f in dataclasses.fields(schema):
+        if isinstance(f.type, str):
+            raise TypeError(f"{schema.__name__}.{f.name}: the annotation is the string {f.type!r}; config "
+                            "dataclasses must not use `from __future__ import annotations` "
+                            "(pydrake.common.yaml needs real types)")
+        if isinstance(f.type, type) and dataclasses.is_dataclass(f.type):
+            _check_schema(f.type)
+
+
+def _field_type(config, dotted: str) -> str:
+    obj, ftype = config, None
+    for part in dotted.split("."):
+        ftype = {f.name: f.type for f in dataclasses.fields(obj)}[part]
+        obj = getattr(obj, part)
+    return getattr(ftype, "__name__", None) if isinstance(ftype, type) else str(ftype)
+
+
 def load_config(schema, *, filename: str | Path | None = None, data: str | None = None,
                 child_name: str | None = None, defaults=None):
     """Loads a config of type ``schema`` from a YAML file or string (typed, strict)."""
     yaml = _yaml()
+    _check_schema(schema)
     if filename is not None and not Path(filename).is_file():
         raise ConfigError(f"config file {str(filename)!r} does not exist")
     kwargs = dict(schema=schema, child_name=child_name)
@@ -47,7 +74,7 @@ def load_config(schema, *, filename: str | Path | None = None, data: str | None 
             cfg = yaml.yaml_load_typed(filename=str(filename), **kwargs)
         else:
             cfg = yaml.yaml_load_typed(data=data or "{}", **kwargs)
-    except RuntimeError as err:
+    except _YAML_ERRORS as err:
         raise ConfigError(f"{schema.__name__}: {_clean_drake_message(err)}") from None
     validate_config(cfg)
     return cfg
@@ -84,6 +111,7 @@ def apply_overrides(config, overrides: list[str]):
     Values are YAML scalars or flow collections (``rho=0.5``, ``x0=[0, 0]``,
     ``net={width: 8}``). Unknown fields and wrong types raise ConfigError.
     """
+    _check_schema(type(config))
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like dotted.key=value")
@@ -99,8 +127,9 @@ def apply_overrides(config, overrides: list[str]):
         text += "  " * (len(parts) - 1) + f"{parts[-1]}: {value}\n"
         try:
             config = _yaml().yaml_load_typed(schema=type(config), data=text, defaults=config)
-        except RuntimeError as err:
-            raise ConfigError(f"bad value in --set {item}: {_clean_drake_message(err)}") from None
+        except _YAML_ERRORS as err:
+            raise ConfigError(f"bad value in --set {item}: expected {_field_type(config, key)} "
+                              f"({_clean_drake_message(err)})") from None
     validate_config(config)
     return config
 

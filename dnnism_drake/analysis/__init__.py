@@ -1,0 +1,1 @@
+"""Analysis of runs: figures of merit as pure functions of logs (metrics), plots, replays."""

@@ -1,0 +1,1 @@
+"""Ch. 7-8 observers: not yet implemented."""
