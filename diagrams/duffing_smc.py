@@ -68,6 +68,8 @@ class DuffingSmcConfig:
             practical-sliding threshold ς of Ch. 5 [choice].
         save_every: keep every n-th sample in timeseries.npz and the plots (the metrics use
             every sample); 10 keeps the file small [choice, not in the dissertation].
+        dnn_ism: overlay the DNN-ISM of Fig. 5.3 (§5.5.1 controller, same loop) on Fig. 5.4 and
+            report ``dnn_ism_max_abs_sigma_15_20`` (the comparison the dissertation makes).
 
     Notes:
         [UNSURE] η_d = 1 (Ch. 5 does not restate it; §2.4.3's value). [NOT REPORTED] x(0) = [0, 0];
@@ -90,6 +92,7 @@ class DuffingSmcConfig:
     fixed_step: bool = True
     window: list[float] = dataclasses.field(default_factory=lambda: [6.0, 20.0])
     reach_tolerance: float = 1e-3
+    dnn_ism: bool = True
     save_every: int = 10
 
     def validate(self) -> None:
@@ -318,9 +321,70 @@ def report(config: DuffingSmcConfig, logs: list[RunLog], results, *, extra: list
 
 
 def run(config: DuffingSmcConfig, results, progress: bool = True) -> dict:
-    """Runs every gain of ``config.rhos``; writes timeseries.npz and the plots."""
+    """Runs every gain of ``config.rhos``; writes timeseries.npz and the plots. With
+    ``config.dnn_ism`` the DNN-ISM curve of Fig. 5.3 is overlaid (see :func:`add_dnn_ism_overlay`)."""
     logs = [simulate_smc(config, rho, progress=progress) for rho in config.rhos]
-    return report(config, logs, results)
+    if not config.dnn_ism:
+        return report(config, logs, results)
+    return add_dnn_ism_overlay(config, logs, results, progress=progress)
+
+
+# --------------------------------------------------------------------------------------------
+# DNN-ISM overlay of Fig. 5.4 (owned by the DNN-ISM blocks; kept apart from the SMC code above)
+# --------------------------------------------------------------------------------------------
+#: the window of the DNN-ISM figure of merit (A2: "the DNN-ISM max |σ| on [15, 20] s is
+#: smaller than every SMC one", spec-ch5 §4.2)
+DNN_ISM_WINDOW = (15.0, 20.0)
+
+
+def simulate_dnn_ism(config: DuffingSmcConfig, controller=None, *, progress: bool = False) -> RunLog:
+    """The DNN-ISM of Fig. 5.3 (scheme S3, §5.5.1) in the SAME loop as the SMC runs (plant,
+    h, x(0), constant x* = [1.25, 0], integrator), as one more :class:`RunLog`.
+
+    Args:
+        config: the duffing-smc config (its ``period`` is the controller's Ts).
+        controller: a :class:`~dnnism_drake.control.dnn_ism_math.DnnIsmConfig`; default the
+            §5.5.1 controller (the dataclass defaults) with ``period = config.period``.
+    """
+    from dnnism_drake.control.dnn_ism import DnnIsmController
+    from dnnism_drake.control.dnn_ism_math import DnnIsmConfig
+
+    cfg = controller if controller is not None else dataclasses.replace(DnnIsmConfig(), period=config.period)
+
+    def make(builder):
+        return builder.AddNamedSystem("dnn_ism", DnnIsmController(cfg, name="dnn_ism"))
+
+    return simulate(config, make, label="DNN-ISM", progress=progress, params={"scheme": "DNN-ISM"})
+
+
+def add_dnn_ism_overlay(config: DuffingSmcConfig, logs: list[RunLog], results, *, progress: bool = False,
+                        controller=None) -> dict:
+    """Runs the DNN-ISM curve, overlays it on Fig. 5.4 and the state plots, and adds its
+    metrics: ``dnn_ism_max_abs_sigma_15_20`` (NaN when the run ends before 15 s),
+    ``dnn_ism`` (its figures of merit on the Fig. 5.4 window and on [15, 20]) and
+    ``dnn_ism_below_every_smc`` (A2's last item). The SMC time series stay in timeseries.npz;
+    the DNN-ISM curve goes to timeseries_dnn_ism.npz."""
+    dnn = simulate_dnn_ism(config, controller, progress=progress)
+    t0, t1 = metric_window(config)
+    save_logs(config, logs, results)
+    save_logs(config, [dnn], results, name="timeseries_dnn_ism")
+    plot_runs(config, [*logs, dnn], results)
+    metrics = {
+        "window_s": [t0, t1] if t0 < t1 else None,
+        "sliding_gain_bound": sliding_gain_bound(config),
+        "period_s": config.period,
+        "integrator": config.integrator,
+        "runs": [run_metrics(config, lg) for lg in logs],
+    }
+    dm = run_metrics(config, dnn)
+    dm.update(run_metrics(config, dnn, window=list(DNN_ISM_WINDOW)))
+    key = f"max_abs_sigma_{window_suffix(list(DNN_ISM_WINDOW))}"
+    metrics["dnn_ism_max_abs_sigma_15_20"] = dm[key]
+    smc_max = [r[f"max_abs_sigma_{window_suffix(config.window)}"] for r in metrics["runs"]]
+    ok = [m for m in smc_max if not math.isnan(m)]
+    metrics["dnn_ism_below_every_smc"] = (bool(dm[key] < min(ok)) if ok and not math.isnan(dm[key]) else None)
+    metrics["dnn_ism"] = dm
+    return metrics
 
 
 EXPERIMENT = Experiment(

@@ -263,14 +263,27 @@ class MlpWorkspace:
         y: the output Φ(x) of the last :meth:`forward` call (a view; copy to keep).
     """
 
-    def __init__(self, net: Mlp):
+    def __init__(self, net: Mlp, *, theta=None, grad=None):
+        """Args:
+            net: the network.
+            theta, grad: optional caller-owned float64 buffers of size ``num_params`` (e.g.
+                slices of one array holding several networks, so that a controller copies
+                and updates them with one call); allocated here when None.
+        """
         self.net = net
         L, cols, off, k = net._L, net._cols, net._offsets, net.k
         lit = net.adapt_bias_carrier
         self._literal = lit
         self._sigmoid = net.activation == "sigmoid"
-        self.theta = np.zeros(net.num_params)
-        self.grad = np.zeros(net.num_params)
+        for name, buf in (("theta", theta), ("grad", grad)):
+            if buf is not None and (not isinstance(buf, np.ndarray) or buf.shape != (net.num_params,)
+                                    or buf.dtype != np.float64 or not buf.flags.c_contiguous):
+                raise ValueError(f"MlpWorkspace: {name} must be a contiguous float64 array of shape "
+                                 f"({net.num_params},)")
+        self.theta = np.zeros(net.num_params) if theta is None else theta
+        self.grad = np.zeros(net.num_params) if grad is None else grad
+        if grad is not None:
+            grad[:] = 0.0  # structural entries must read 0 (never written by vjp)
         VT = [self.theta[off[j]:off[j + 1]].reshape(cols[j], L[j]) for j in range(k + 1)]
         G = [self.grad[off[j]:off[j + 1]].reshape(cols[j], L[j]) for j in range(k + 1)]
         # rows computed per layer: every output of V_j^T, or all but the bias-unit row

@@ -1,0 +1,242 @@
+"""The composite sampled DNN-ISM controller of Ch. 5 (Fig. 5.1) as one Drake LeafSystem.
+
+API (stable)::
+
+    from dnnism_drake.control.dnn_ism import DnnIsmController, add_dnn_ism_controller
+    from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, duffing_config, panda_sim_config
+
+    ctrl = builder.AddNamedSystem("controller", DnnIsmController(config, known_f1=None))
+    # or, with the size checks against the plant's ports:
+    ctrl = add_dnn_ism_controller(builder, config, state_port=plant.GetOutputPort("x"),
+                                  input_port=plant.GetInputPort("u"), name="controller")
+
+* ``config``: a :class:`~dnnism_drake.control.dnn_ism_math.DnnIsmConfig` (YAML-loadable; the
+  defaults are the Duffing controller of §5.5.1, :func:`panda_sim_config` gives §5.5.2).
+* Inputs: ``x`` (n), ``x_ref`` (n), ``xdot_ref`` (n; may be left unconnected = 0; only
+  its last m entries x2*' = q̈* are used, by the nominal feed-forward); oracle mode only:
+  ``f_true`` (m, or n if ``sliding.f1 == "network"``) and ``B_true`` (m^2, column-major),
+  e.g. from :class:`~dnnism_drake.control.oracle.DuffingOracle` or the Panda's
+  ``OracleDynamics`` (outputs ``f2``, ``B_vec``).
+* Outputs (ALL from discrete state, no direct feedthrough): ``u`` (m), ``sigma`` (m), ``u_n``
+  (m), ``u_r`` (m, the switching law's output), ``u_av`` (m, the filtered u_r), ``rho`` (1),
+  ``rho_hat`` (2), ``phase`` (1: 1 or 2), ``t1`` (1, -1 before phase 2), ``w`` (m), ``f_hat``
+  (m or n), ``B_hat`` (m^2, column-major), ``norm_ratio`` (1: max_b ||theta_b||/(Vbar_b +
+  alpha_b)), ``projection_count`` (1, cumulative), ``svd_count`` (1, cumulative pinv SVD
+  fallbacks), ``block_norms2`` (||theta_b||^2 per projection block, labels in
+  ``controller.core.block_labels``), ``weight_norms`` (2: ||theta_Phi||, ||theta_Psi||) and
+  ``signals`` (every signal above except ``weight_norms``, concatenated in the order of
+  ``StateLayout.SIGNALS``; slices in ``controller.core.layout`` or :meth:`signal_slices`),
+  for one logger.
+* Weights: :meth:`get_weights` / :meth:`set_weights` (Mlp layout); the state may hold them
+  in the fused layout of :class:`~dnnism_drake.control.fused_pair.FusedPair`.
+* The value on an output at time t is the sample computed at the last t_k <= t (u_k is held
+  on [t_k, t_k+1)); a log sink that publishes at t_k reads the value of t_{k-1}, because
+  publish events run before the discrete update at the same time.
+
+Everything numeric is in :class:`~dnnism_drake.control.dnn_ism_math.DnnIsmCore`; this class
+copies the discrete state in, calls ``core.step`` and copies it out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, DnnIsmCore
+from dnnism_drake.errors import ConfigError
+
+
+class DnnIsmController(LeafSystem):
+    """Sampled DNN-ISM (schemes S1/S3, with S0 = oracle mode), eqs. (5.39)-(5.49), (5.60), (5.71)/(5.73).
+
+    .. pydrake_system::
+
+        name: DnnIsmController
+        input_ports:
+        - x
+        - x_ref
+        - xdot_ref
+        - f_true (oracle mode)
+        - B_true (oracle mode)
+        output_ports:
+        - u
+        - sigma
+        - u_n
+        - u_r
+        - u_av
+        - rho
+        - rho_hat
+        - phase
+        - t1
+        - w
+        - f_hat
+        - B_hat
+        - norm_ratio
+        - projection_count
+        - svd_count
+        - block_norms2
+        - weight_norms
+        - signals
+
+    State: three discrete groups (0: u; 1: the logged signals; 2: w-initialised flag,
+    supervisor timers, t0 and the weights of both networks, flat column-major theta as in
+    :class:`~dnnism_drake.networks.Mlp`). One periodic discrete update with period
+    ``config.period`` and offset 0 runs the whole sample (per-step order in
+    :mod:`~dnnism_drake.control.dnn_ism_math`): a single system, so nothing is delayed by a
+    sample (spec-ch5 §5.3). No output has direct feedthrough.
+
+    Args:
+        config: the controller configuration (validated; ConfigError names the field).
+        known_f1: f1(x) for ``config.sliding.f1 == "callable"``.
+        name: the system name (also used in SimulationError messages).
+
+    Raises:
+        ConfigError: bad configuration (dimensions, non-positive gains, learning rates or
+            periods, C2 B_hat(t0) singular).
+        SimulationError: during simulation, NaN/inf in x or in the state (name and time).
+
+    Notes:
+        * sigma = C x - w (identity I1), w initialised from the ACTUAL x at the first sample
+          (P2), so sigma(t0) = 0 exactly and set-point jumps do not move sigma (P3). The
+          printed "sigma = sigma0 + z" of §5.5 is a typo (P1).
+        * u_r = 0 at sigma = 0 (P25).
+        * t1: arming and dwell (P4, spec §2.10 [NOT REPORTED]); after t1 only about 60 % of
+          the samples have ||sigma|| < varsigma (review-ch5 §1.2 item 8).
+        * The weight update is R(theta + Ts proj(Gamma ⊙ Lambda^T g)) (review-ch5 §1.2 item 1)
+          with one ball per V_j and per output head (spec §2.8 [UNSURE]).
+        * Every [NOT REPORTED] default is documented on the config dataclasses.
+    """
+
+    def __init__(self, config: DnnIsmConfig | None = None, *, known_f1=None, name: str = "dnn_ism"):
+        super().__init__()
+        config = DnnIsmConfig() if config is None else config
+        self.set_name(name)
+        self.core = core = DnnIsmCore(config, known_f1=known_f1, name=name)
+        self.config = config
+        n, m, L = core.n, core.m, core.layout
+        self._x = self.DeclareVectorInputPort("x", n)
+        self._xr = self.DeclareVectorInputPort("x_ref", n)
+        self._xdr = self.DeclareVectorInputPort("xdot_ref", n)
+        if core.oracle:
+            self._f_true = self.DeclareVectorInputPort("f_true", core.n_f)
+            self._B_true = self.DeclareVectorInputPort("B_true", m * m)
+        s0 = core.initial_state()
+        self._g_u = self.DeclareDiscreteState(BasicVector(s0[L.u]))
+        self._g_sig = self.DeclareDiscreteState(BasicVector(s0[L.signals]))
+        self._g_int = self.DeclareDiscreteState(BasicVector(s0[L.internal]))
+        self._nsig = L.num_signals
+        self._buf = core.buffer              # the core steps this array in place (no extra copies)
+        self._zeros_n = np.zeros(n)
+        self.DeclarePeriodicDiscreteUpdateEvent(core.Ts, 0.0, self._update)
+        self.DeclareStateOutputPort("u", self._g_u)
+        ticket = {self.discrete_state_ticket(self._g_sig)}
+        for sig in L.SIGNALS[1:]:
+            sl = getattr(L, sig)
+            self.DeclareVectorOutputPort(sig, sl.stop - sl.start, self._make_calc(sl), prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("weight_norms", 2, self._calc_weight_norms, prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("signals", self._g_sig)
+
+    def _make_calc(self, sl):
+        g = self._g_sig
+
+        def calc(context, output):
+            output.SetFromVector(context.get_discrete_state(g).get_value()[sl])
+
+        return calc
+
+    def _calc_weight_norms(self, context, output):
+        sig = context.get_discrete_state(self._g_sig).get_value()
+        full = np.concatenate([sig, np.zeros(self.core.layout.size - self._nsig)])
+        output.SetFromVector(self.core.weight_norms(full))
+
+    def _update(self, context, discrete_state):
+        buf, nsig = self._buf, self._nsig
+        buf[:nsig] = context.get_discrete_state(self._g_sig).get_value()
+        buf[nsig:] = context.get_discrete_state(self._g_int).get_value()
+        x = self._x.Eval(context)
+        xr = self._xr.Eval(context)
+        xdr = self._xdr.Eval(context) if self._xdr.HasValue(context) else self._zeros_n
+        t = context.get_time()
+        if self.core.oracle:
+            self.core.step(buf, x, xr, xdr, t, self._f_true.Eval(context), self._B_true.Eval(context))
+        else:
+            self.core.step(buf, x, xr, xdr, t)
+        discrete_state.get_mutable_value(self._g_sig)[:] = buf[:nsig]
+        discrete_state.get_mutable_value(self._g_int)[:] = buf[nsig:]
+        discrete_state.get_mutable_value(self._g_u)[:] = buf[self.core.layout.u]
+
+    # ---------------------------------------------------------------- helpers
+    def _own_context(self, context):
+        """This system's context, given its own context or the root (diagram) context."""
+        try:
+            self.ValidateContext(context)
+            return context
+        except RuntimeError:
+            return self.GetMyContextFromRoot(context)
+
+    def get_state_vector(self, context) -> np.ndarray:
+        """The controller's full flat state (core layout) from ``context`` (a copy)."""
+        ctx = self._own_context(context)
+        nsig = self._nsig
+        s = np.empty(self.core.layout.size)
+        s[:nsig] = ctx.get_discrete_state(self._g_sig).get_value()
+        s[nsig:] = ctx.get_discrete_state(self._g_int).get_value()
+        return s
+
+    def set_state_vector(self, context, state) -> None:
+        """Writes a full flat state (core layout) into ``context`` (own or root context)."""
+        ctx = self._own_context(context)
+        state = np.asarray(state, dtype=float)
+        L = self.core.layout
+        if state.shape != (L.size,):
+            raise ConfigError(f"{self.get_name()}.set_state_vector: state has shape {state.shape}; "
+                              f"expected ({L.size},)")
+        ctx.get_mutable_discrete_state(self._g_u).SetFromVector(state[L.u])
+        ctx.get_mutable_discrete_state(self._g_sig).SetFromVector(state[L.signals])
+        ctx.get_mutable_discrete_state(self._g_int).SetFromVector(state[L.internal])
+
+    def get_weights(self, context) -> tuple[np.ndarray, np.ndarray]:
+        """(theta_Phi, theta_Psi) in ``context``, in the :class:`~dnnism_drake.networks.Mlp` layout."""
+        return self.core.weights(self.get_state_vector(context))
+
+    def set_weights(self, context, theta_phi=None, theta_psi=None) -> None:
+        """Replaces the weights in ``context`` (Mlp layout) and refreshes the stored norms."""
+        s = self.get_state_vector(context)
+        tp, ts = self.core.weights(s)
+        self.core.set_weights(s, tp if theta_phi is None else theta_phi, ts if theta_psi is None else theta_psi)
+        self.set_state_vector(context, s)
+
+    def signal_slices(self) -> dict[str, slice]:
+        """Slices of the ``signals`` output (and of a log of it) by signal name."""
+        L = self.core.layout
+        return {name: getattr(L, name) for name in L.SIGNALS}
+
+
+def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, input_port=None,
+                           known_f1=None, name: str = "dnn_ism") -> DnnIsmController:
+    """Adds a :class:`DnnIsmController` and, if given, connects the plant's ports.
+
+    Args:
+        builder: the DiagramBuilder.
+        config: the controller configuration.
+        state_port: the plant's state output port (size must equal ``config.num_states``);
+            connected to the controller's ``x``.
+        input_port: the plant's input port (size must equal ``config.num_inputs``); the
+            controller's ``u`` is connected to it.
+        known_f1: f1(x) for ``sliding.f1 == "callable"``.
+        name: the system name.
+    Raises:
+        ConfigError: a port size does not match (the message names the config field).
+    """
+    if state_port is not None and state_port.size() != config.num_states:
+        raise ConfigError(f"DnnIsmConfig.num_states={config.num_states!r} does not match the plant's state port "
+                          f"{state_port.get_name()!r} of size {state_port.size()}")
+    if input_port is not None and input_port.size() != config.num_inputs:
+        raise ConfigError(f"DnnIsmConfig.num_inputs={config.num_inputs!r} does not match the plant's input port "
+                          f"{input_port.get_name()!r} of size {input_port.size()}")
+    ctrl = builder.AddNamedSystem(name, DnnIsmController(config, known_f1=known_f1, name=name))
+    if state_port is not None:
+        builder.Connect(state_port, ctrl.GetInputPort("x"))
+    if input_port is not None:
+        builder.Connect(ctrl.GetOutputPort("u"), input_port)
+    return ctrl
