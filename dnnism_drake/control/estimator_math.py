@@ -17,10 +17,9 @@ Discrete time (review-ch5 §1.2 item 1): ``theta <- R(theta + Ts proj_theta(Gamm
 the smooth projection (5.54) of the RATE per block (each V_j, j < k, and each output head
 V^[p] / U^[i]), then the Euler step, then the radial re-projection R onto
 ||theta_b|| <= Vbar_b + alpha_b. Both act on the ADAPTABLE entries of a block only
-(:func:`project_rate_subspace`, :func:`reproject_subspace`): the structural column
-[0 .. 0 1] of V_j, j < k, is not a parameter (spec P10) and keeps its value, while its 1^2
-counts in ||theta_b||. (Applying :class:`~dnnism_drake.networks.BallProjection` to a whole
-Mlp block would also move that constant 1 whenever it is active.)
+(:meth:`BallProjection.for_mlp <dnnism_drake.networks.BallProjection.for_mlp>`): the
+structural column [0 .. 0 1] of V_j, j < k, is not a parameter (spec P10) and keeps its
+value, while its 1^2 counts in ||theta_b||.
 """
 
 # no `from __future__ import annotations`: pydrake.common.yaml needs the real field types
@@ -29,7 +28,8 @@ import dataclasses
 import numpy as np
 
 from dnnism_drake.errors import ConfigError, check_positive
-from dnnism_drake.networks import Mlp, MlpWorkspace
+from dnnism_drake.networks import BallProjection, Mlp, MlpWorkspace
+from dnnism_drake.networks.projection import project_rate_subspace, reproject_subspace  # noqa: F401 (re-export)
 
 
 @dataclasses.dataclass
@@ -106,43 +106,6 @@ def effectiveness_cotangent(sigma, u_n, C2) -> np.ndarray:
     return np.multiply.outer(np.asarray(u_n, dtype=float), C2.T @ sigma).reshape(-1)
 
 
-def project_rate_subspace(theta_a, tau_a, bound: float, alpha: float, struct2: float = 0.0) -> tuple[np.ndarray, bool]:
-    """Smooth projection (5.54)/(A.4) of the rate of ONE block, acting on its adaptable entries.
-
-    The ball is ||theta_b|| <= Vbar with ||theta_b||^2 = ||theta_a||^2 + struct2, where
-    ``theta_a`` are the adaptable entries and ``struct2`` the squared norm of the fixed ones
-    (the structural column [0 .. 0 1] of V_j, j < k, has struct2 = 1; spec P10). The fixed
-    entries are not parameters, so the projection acts in the adaptable subspace: with
-    grad P = theta_a/||theta_b||, proj(tau) = tau - c theta_a (theta_a^T tau)/||theta_a||^2
-    whenever ||theta_b|| >= Vbar and theta_a^T tau > 0, c = min(1, (||theta_b|| - Vbar)/alpha).
-    It keeps grad P^T proj(tau) = (1 - c) grad P^T tau (Lemma A.1). With struct2 = 0 it is
-    :func:`~dnnism_drake.networks.smooth_projection`.
-
-    Returns:
-        (projected rate (a new array, or ``tau_a`` itself when inactive), active flag).
-    """
-    a2 = float(theta_a @ theta_a)
-    nrm = np.sqrt(a2 + struct2)
-    p = nrm - bound
-    if p < 0.0 or a2 == 0.0:
-        return tau_a, False
-    dot = float(theta_a @ tau_a)
-    if dot <= 0.0:
-        return tau_a, False
-    c = min(1.0, p / alpha)
-    return tau_a - (c * dot / a2) * theta_a, True
-
-
-def reproject_subspace(theta_a, radius: float, struct2: float = 0.0) -> bool:
-    """Radial re-projection of a block onto ||theta_b|| <= radius, in place, scaling only the
-    adaptable entries (||theta_b||^2 = ||theta_a||^2 + struct2); returns whether it acted."""
-    a2 = float(theta_a @ theta_a)
-    if a2 + struct2 <= radius * radius or a2 == 0.0:
-        return False
-    theta_a *= np.sqrt(max(radius * radius - struct2, 0.0) / a2)
-    return True
-
-
 class AdaptiveNetwork:
     """One estimator: an :class:`Mlp`, its initial weights, Gamma and the block projection.
 
@@ -173,21 +136,20 @@ class AdaptiveNetwork:
         self.gamma = np.concatenate([np.full(net.layer_slice(j).stop - net.layer_slice(j).start, float(g))
                                      for j, g in enumerate(rates)])
         self.blocks = net.projection_blocks()
-        fixed = not net.adapt_bias_carrier
-        L = net.layer_sizes
-        self.adapt_blocks = [slice(s.start, s.stop - L[j]) if (fixed and j < net.k) else s
-                             for j, s in enumerate(self.blocks)]
-        self.struct2 = np.array([1.0 if (fixed and j < net.k) else 0.0 for j in range(len(self.blocks))])
-        norms0 = self.block_norms(self.theta0)
+        norms0 = np.array([np.sqrt(self.theta0[s] @ self.theta0[s]) for s in self.blocks])
         if config.bound > 0:
             bounds = np.full(len(self.blocks), float(config.bound))
         else:
             bounds = np.maximum(config.bound_min, config.bound_factor * norms0)
-        self.bounds = bounds
-        self.alpha = config.alpha_fraction * bounds
-        self.radius = bounds + self.alpha
+        self.ball = BallProjection.for_mlp(net, bounds, config.alpha_fraction * bounds,
+                                           reproject=bool(config.projection and config.reproject))
+        self.adapt_blocks = self.ball.adapt_blocks
+        self.struct2 = self.ball.fixed_norm2
+        self.bounds = self.ball.bounds
+        self.alpha = self.ball.alpha
+        self.radius = self.bounds + self.alpha
         self.projection = bool(config.projection)
-        self.reproject = bool(config.projection and config.reproject)
+        self.reproject = self.ball.reproject_enabled
         self.ws = MlpWorkspace(net)
 
     def forward(self, theta, x) -> np.ndarray:
@@ -208,21 +170,11 @@ class AdaptiveNetwork:
 
     def project_rate(self, theta, tau) -> int:
         """The smooth projection (5.54) of ``tau`` per block, in place; returns #active."""
-        if not self.projection:
-            return 0
-        active = 0
-        for b, sa in enumerate(self.adapt_blocks):
-            tau[sa], hit = project_rate_subspace(theta[sa], tau[sa], self.bounds[b], self.alpha[b],
-                                                 self.struct2[b])
-            active += hit
-        return active
+        return self.ball.project_rate(theta, tau) if self.projection else 0
 
     def reproject_theta(self, theta) -> int:
         """Radial re-projection of every block, in place; returns the number rescaled."""
-        if not self.reproject:
-            return 0
-        return sum(reproject_subspace(theta[sa], self.radius[b], self.struct2[b])
-                   for b, sa in enumerate(self.adapt_blocks))
+        return self.ball.reproject(theta)
 
     def adapt(self, theta, x, cotangent, period: float, *, explicit: bool = False) -> tuple[np.ndarray, int]:
         """One step theta <- R(theta + Ts proj(Gamma ⊙ Lambda^T g)) (review-ch5 §1.2 item 1).

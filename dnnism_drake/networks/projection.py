@@ -60,17 +60,68 @@ def reproject(theta, bound: float, alpha: float) -> bool:
     return False
 
 
+def project_rate_subspace(theta_a, tau_a, bound: float, alpha: float, struct2: float = 0.0,
+                          metric=None) -> tuple[np.ndarray, bool]:
+    """Smooth projection (5.54)/(A.4) of the rate of ONE block, acting on its adaptable entries.
+
+    The ball is ||theta_b|| <= Vbar with ||theta_b||^2 = ||theta_a||^2 + struct2, where
+    ``theta_a`` are the adaptable entries and ``struct2`` the squared norm of the fixed ones
+    (the structural column [0 .. 0 1] of V_j, j < k, has struct2 = 1; spec P10). The fixed
+    entries are not parameters, so the projection acts in the adaptable subspace: with
+    grad P = theta_a/||theta_b||, proj(tau) = tau - c theta_a (theta_a^T tau)/||theta_a||^2
+    whenever ||theta_b|| >= Vbar and theta_a^T tau > 0, c = min(1, (||theta_b|| - Vbar)/alpha).
+    It keeps grad P^T proj(tau) = (1 - c) grad P^T tau (Lemma A.1). ``metric`` is the
+    diagonal of Θ over the adaptable entries (None: Θ = υI, (5.54)). With struct2 = 0 it is
+    :func:`smooth_projection`.
+
+    Returns:
+        (projected rate (a new array, or ``tau_a`` itself when inactive), active flag).
+    """
+    a2 = float(theta_a @ theta_a)
+    nrm = np.sqrt(a2 + struct2)
+    p = nrm - bound
+    if p < 0.0 or a2 == 0.0:
+        return tau_a, False
+    dot = float(theta_a @ tau_a)
+    if dot <= 0.0:
+        return tau_a, False
+    c = min(1.0, p / alpha)
+    if metric is None:
+        return tau_a - (c * dot / a2) * theta_a, True
+    tg = metric * theta_a  # Θ ∇P up to the positive factor 1/||θ_b||, which cancels
+    return tau_a - (c * dot / float(theta_a @ tg)) * tg, True
+
+
+def reproject_subspace(theta_a, radius: float, struct2: float = 0.0) -> bool:
+    """Radial re-projection of a block onto ||theta_b|| <= radius, in place, scaling only the
+    adaptable entries (||theta_b||^2 = ||theta_a||^2 + struct2); returns whether it acted."""
+    a2 = float(theta_a @ theta_a)
+    if a2 + struct2 <= radius * radius or a2 == 0.0:
+        return False
+    theta_a *= np.sqrt(max(radius * radius - struct2, 0.0) / a2)
+    return True
+
+
 class BallProjection:
     """Block-wise projection of a flat parameter vector (one ball per block, (5.50)).
+
+    Each block b is a slice of θ bounded by ||θ_b|| <= V̄_b; within it, only the
+    ``adapt_blocks[b]`` entries are parameters, and the rest are fixed entries with squared
+    norm ``fixed_norm2[b]`` (the structural column [0 .. 0 1] of an Mlp's V_j, j < k, spec
+    P10) that count in ||θ_b|| but are never moved. Use :meth:`for_mlp` to build it for a
+    network.
 
     Args:
         blocks: slices of θ projected separately (e.g. ``Mlp.projection_blocks()``).
         bounds: V̄ per block (array or scalar).
         alpha: α per block (array or scalar).
         reproject: apply the radial re-projection after each discrete step.
+        adapt_blocks: the adaptable sub-slice of each block (default: the whole block).
+        fixed_norm2: squared norm of each block's fixed entries (default 0).
     """
 
-    def __init__(self, blocks, bounds, alpha, *, reproject: bool = True):
+    def __init__(self, blocks, bounds, alpha, *, reproject: bool = True, adapt_blocks=None,
+                 fixed_norm2=None):
         self.blocks = list(blocks)
         n = len(self.blocks)
         self.bounds = np.broadcast_to(np.asarray(bounds, dtype=float), (n,)).copy()
@@ -78,20 +129,33 @@ class BallProjection:
         if np.any(self.bounds <= 0) or np.any(self.alpha <= 0):
             raise ValueError(f"BallProjection: bounds {self.bounds.tolist()} and alpha "
                              f"{self.alpha.tolist()} must be > 0")
+        self.adapt_blocks = list(self.blocks if adapt_blocks is None else adapt_blocks)
+        self.fixed_norm2 = np.zeros(n) if fixed_norm2 is None else np.asarray(fixed_norm2, dtype=float)
         self.reproject_enabled = bool(reproject)
 
+    @classmethod
+    def for_mlp(cls, net, bounds, alpha, *, reproject: bool = True) -> "BallProjection":
+        """The projection blocks of an :class:`~dnnism_drake.networks.Mlp` (each V_j, j < k,
+        and each output head), with the structural columns held fixed unless the network
+        adapts them (``adapt_bias_carrier``)."""
+        blocks = net.projection_blocks()
+        fixed = not net.adapt_bias_carrier
+        L = net.layer_sizes
+        adapt = [slice(s.start, s.stop - L[j]) if (fixed and j < net.k) else s
+                 for j, s in enumerate(blocks)]
+        fixed2 = [1.0 if (fixed and j < net.k) else 0.0 for j in range(len(blocks))]
+        return cls(blocks, bounds, alpha, reproject=reproject, adapt_blocks=adapt, fixed_norm2=fixed2)
+
     def project_rate(self, theta, tau, metric=None) -> int:
-        """Applies (A.4) block by block to τ in place; returns the number of active blocks."""
+        """Applies (A.4)/(5.54) block by block to τ in place; returns the number of active
+        blocks. ``metric``: diagonal of Θ over θ (e.g. the learning rates Γ, spec P15) or
+        None / a scalar for Θ = υI."""
+        if metric is not None and np.isscalar(metric):
+            metric = None  # a scalar metric cancels, (5.54)
         active = 0
-        for b, s in enumerate(self.blocks):
-            th = theta[s]
-            nrm2 = float(th @ th)
-            if nrm2 < self.bounds[b] * self.bounds[b]:
-                continue  # interior: identity (cheap path, taken almost always)
-            m = None if metric is None else (metric if np.isscalar(metric) else metric[s])
-            if np.isscalar(m):
-                m = None  # a scalar metric cancels, (5.54)
-            tau[s], hit = smooth_projection(th, tau[s], self.bounds[b], self.alpha[b], m)
+        for b, sa in enumerate(self.adapt_blocks):
+            tau[sa], hit = project_rate_subspace(theta[sa], tau[sa], self.bounds[b], self.alpha[b],
+                                                 self.fixed_norm2[b], None if metric is None else metric[sa])
             active += hit
         return active
 
@@ -99,10 +163,8 @@ class BallProjection:
         """Radial re-projection of each block in place; returns the number rescaled."""
         if not self.reproject_enabled:
             return 0
-        n = 0
-        for b, s in enumerate(self.blocks):
-            n += reproject(theta[s], self.bounds[b], self.alpha[b])
-        return n
+        return sum(reproject_subspace(theta[sa], self.bounds[b] + self.alpha[b], self.fixed_norm2[b])
+                   for b, sa in enumerate(self.adapt_blocks))
 
     def norms(self, theta) -> np.ndarray:
         """||θ_b|| for each block."""

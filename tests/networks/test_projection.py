@@ -131,3 +131,24 @@ def test_reproject_rescales_radially():
     assert reproject(th, 4.0, 0.5)
     np.testing.assert_allclose(th, [2.7, 3.6])
     assert not reproject(th, 4.0, 0.5)
+
+
+def test_for_mlp_keeps_the_structural_column_fixed():
+    """BallProjection.for_mlp never moves the constant [0..0 1] column of V_j, j < k (P10),
+    while that column's 1 still counts in ||θ_b||."""
+    from dnnism_drake.networks import Mlp
+
+    net = Mlp(3, (4, 4), 2)
+    rng = np.random.default_rng(1)
+    theta = net.init_params(rng, std=3.0)  # far outside a small ball
+    mask = net.bias_carrier_mask()
+    fixed = theta[mask].copy()
+    proj = BallProjection.for_mlp(net, bounds=1.0, alpha=0.1)
+    tau = rng.normal(size=theta.size)
+    tau[mask] = 0.0
+    proj.project_rate(theta, tau)
+    assert np.all(tau[mask] == 0.0)
+    proj.reproject(theta)
+    np.testing.assert_array_equal(theta[mask], fixed)
+    for s in net.projection_blocks():
+        assert np.sqrt(theta[s] @ theta[s]) <= 1.1 + 1e-12
