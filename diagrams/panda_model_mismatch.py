@@ -1,0 +1,204 @@
+"""``panda-model-mismatch``: model-based computed torque vs model-free DNN-ISM (beyond the thesis).
+
+The question the dissertation motivates but does not test: what does DNN-ISM buy over a
+model-based controller when the model is wrong? Three closed loops track q*(t) of §5.5.2
+under h(t) of §5.5.2 (acceleration level, as in ``panda-dnn-ism``):
+
+* (a) ``idc_exact``: Drake's C++ ``InverseDynamicsController`` (computed torque,
+  τ = M̂(q)(q̈* + Kp e + Kd ė) + Ĉ(q, q̇) q̇) whose internal plant IS the simulated one;
+* (b) ``idc_mismatch``: the same controller, still with the nominal internal model, on a
+  plant that carries a 2 kg payload at the flange and link masses 30 % off (every link mass
+  x 1.3) — the controller does not know either;
+* (c) ``dnn_ism_mismatch``: the §5.5.2 DNN-ISM controller on the mismatched plant; it uses no
+  model at all (its networks start from random weights at t0).
+
+Both controllers sample at Ts = 1e-4 s (the IDC through a ``ZeroOrderHold``) and use the
+same nominal error dynamics ë + Kd ė + Kp e = 0 with Kp = Kd = 5 (the DNN-ISM's (5.73)), so
+the difference is model knowledge and disturbance rejection only. The IDC has no integral
+action by default (Ki = 0); a stiffer IDC (Kp = 100, Kd = 20) is reported beside.
+
+metrics.json: ``rms_q_err_idc_exact``, ``rms_q_err_idc_mismatch``,
+``rms_q_err_dnn_ism_mismatch`` = RMS of ||q − q*|| [rad] over [``rms_window_start``, end]
+(the DNN-ISM's learning transient and the nominal poles' decay from the start at rest are
+excluded, as A3 does from 5 s), the same over the whole run (``*_full``), the maxima, the
+stiff-IDC figures and the ratios.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+
+from diagrams import _ch5_panda as C
+from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_sim_config
+from dnnism_drake.errors import ConfigError
+from dnnism_drake.experiments import Experiment
+from dnnism_drake.plants.panda.station import PandaConfig
+
+
+def _nominal_default() -> PandaConfig:
+    return PandaConfig(effort_limits=False, collision_geometry=False)
+
+
+@dataclasses.dataclass
+class PandaModelMismatchConfig:
+    """Configuration of ``panda-model-mismatch``.
+
+    Attributes:
+        duration: simulated time [s] (15, as §5.5.2).
+        nominal: the model the IDC believes, and the plant of run (a): the default station
+            (reflected inertia on, gravity off/compensated), effort limits OFF as in
+            ``panda-dnn-ism`` (so that no clamp hides a controller's torque demand).
+        payload_mass: the unknown payload of the mismatched plant [kg] (2).
+        payload_com: its CoM in the flange frame [m] (the flange origin: "at the flange").
+        mass_scale: the factor on every link mass of the mismatched plant (1.3 = 30 % off;
+            CoM and barycentric inertia unchanged).
+        controller: the DNN-ISM of run (c) (:func:`panda_sim_config`, §5.5.2).
+        reference, disturbance: as in ``panda-dnn-ism``.
+        kp, kd, ki: IDC gains (5, 5, 0: the DNN-ISM nominal loop's Kp = Kd = 5 of (5.73),
+            no integral action, as the nominal law has none).
+        stiff_variant: also run the IDC with (stiff_kp, stiff_kd) = (100, 20), a typical
+            computed-torque tuning (landscape §3.0), on both plants.
+        rms_window_start: start of the RMS window [s] (5: A3's tracking window).
+        simulation: integrator and logging (fixed-step semi-implicit Euler at Ts).
+    """
+
+    duration: float = 15.0
+    nominal: PandaConfig = dataclasses.field(default_factory=_nominal_default)
+    payload_mass: float = 2.0
+    payload_com: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    mass_scale: float = 1.3
+    controller: DnnIsmConfig = dataclasses.field(default_factory=panda_sim_config)
+    reference: C.PandaSimReferenceConfig = dataclasses.field(default_factory=C.PandaSimReferenceConfig)
+    disturbance: C.PandaDisturbanceConfig = dataclasses.field(default_factory=C.PandaDisturbanceConfig)
+    kp: float = 5.0
+    kd: float = 5.0
+    ki: float = 0.0
+    stiff_variant: bool = True
+    stiff_kp: float = 100.0
+    stiff_kd: float = 20.0
+    rms_window_start: float = 5.0
+    simulation: C.SimulationConfig = dataclasses.field(default_factory=C.SimulationConfig)
+
+    def validate(self) -> None:
+        w = "PandaModelMismatchConfig"
+        if not (self.payload_mass >= 0):
+            raise ConfigError(f"{w}.payload_mass={self.payload_mass!r} must be >= 0 kg")
+        if not (self.mass_scale > 0):
+            raise ConfigError(f"{w}.mass_scale={self.mass_scale!r} must be > 0")
+        for name in ("kp", "kd", "stiff_kp", "stiff_kd"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{w}.{name}={getattr(self, name)!r} must be > 0")
+        if self.ki < 0:
+            raise ConfigError(f"{w}.ki={self.ki!r} must be >= 0")
+        if not (0 <= self.rms_window_start):
+            raise ConfigError(f"{w}.rms_window_start={self.rms_window_start!r} must be >= 0 s")
+        if self.nominal.nq != 7 or self.controller.num_inputs != 7:
+            raise ConfigError(f"{w}: the experiment needs the full 7-joint Panda")
+
+    def mismatched(self) -> PandaConfig:
+        """The simulated plant of runs (b) and (c)."""
+        return dataclasses.replace(self.nominal, payload_mass=float(self.payload_mass),
+                                   payload_com=list(self.payload_com),
+                                   mass_scale=[float(s) * self.mass_scale for s in self.nominal.mass_scale])
+
+
+def _errs(run: C.LoopRun, start: float, duration: float) -> dict:
+    e = run.x[:, :7] - run.q_ref
+    return {
+        "rms": C.window_rms_norm(run.t, e, start, duration=duration) if start < duration else None,
+        "rms_full": C.window_rms_norm(run.t, e, 0.0, duration=duration),
+        "max": C.window_max_norm(run.t, e, start, duration=duration) if start < duration else None,
+        "max_abs_tau": float(np.max(np.abs(run.sig["u"]))) if run.sig["u"].size else None,
+        "failure": run.failure,
+        "wall_time_s": run.wall_time_s,
+    }
+
+
+def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dict:
+    t_start = time.perf_counter()
+    traj = config.reference.trajectory()
+    dist = config.disturbance.trajectory()
+    sim, T, Ts = config.simulation, config.duration, float(config.controller.period)
+    nominal, wrong = config.nominal, config.mismatched()
+    plan = [("idc_exact", "idc", nominal, config.kp, config.kd),
+            ("idc_mismatch", "idc", wrong, config.kp, config.kd),
+            ("dnn_ism_mismatch", "dnn", wrong, None, None)]
+    if config.stiff_variant:
+        plan += [("idc_exact_stiff", "idc", nominal, config.stiff_kp, config.stiff_kd),
+                 ("idc_mismatch_stiff", "idc", wrong, config.stiff_kp, config.stiff_kd)]
+    runs, per = {}, {}
+    for name, kind, plant_cfg, kp, kd in plan:
+        if kind == "idc":
+            loop = C.build_panda_idc(nominal, plant_cfg, traj, kp=kp, kd=kd, ki=config.ki, period=Ts,
+                                     disturbance=dist, injection=config.disturbance.injection,
+                                     log_period=sim.log_period)
+        else:
+            loop = C.build_panda_dnn_ism(config.controller, plant_cfg, traj, disturbance=dist,
+                                         injection=config.disturbance.injection, log_period=sim.log_period)
+        rr = C.simulate_loop(loop, T, sim, progress=progress, desc=f"model-mismatch {name}")
+        runs[name] = rr
+        per[name] = _errs(rr, config.rms_window_start, T)
+        per[name]["diverged"] = C.diverged(rr, T, sim)
+        q_ref, _, _ = traj.evaluate(rr.t_x_log)
+        results.save_timeseries(name, t_x=rr.t_x_log, x=rr.x_log, q_ref=q_ref, t=rr.tc[::10],
+                                u=rr.sig["u"][::10])
+    metrics = {}
+    for name in ("idc_exact", "idc_mismatch", "dnn_ism_mismatch"):
+        metrics[f"rms_q_err_{name}"] = per[name]["rms"]
+    for name, p in per.items():
+        metrics[f"rms_q_err_{name}_full"] = p["rms_full"]
+        metrics[f"max_q_err_{name}"] = p["max"]
+        metrics[f"max_abs_tau_{name}"] = p["max_abs_tau"]
+        metrics[f"diverged_{name}"] = p["diverged"]
+        if p["failure"]:
+            metrics[f"failure_{name}"] = p["failure"]
+    if config.stiff_variant:
+        for name in ("idc_exact_stiff", "idc_mismatch_stiff"):
+            metrics[f"rms_q_err_{name}"] = per[name]["rms"]
+    a, b, c = (metrics[f"rms_q_err_{k}"] for k in ("idc_exact", "idc_mismatch", "dnn_ism_mismatch"))
+    metrics["ratio_idc_mismatch_over_exact"] = (b / a) if (a and b is not None) else None
+    metrics["ratio_dnn_ism_mismatch_over_idc_mismatch"] = (c / b) if (b and c is not None) else None
+    metrics["wall_time_s_per_run"] = {k: p["wall_time_s"] for k, p in per.items()}
+    try:
+        _plot(results, runs, config)
+    except Exception as err:  # a plot must never hide the numbers
+        metrics["plot_error"] = f"{type(err).__name__}: {err}"
+    metrics["wall_time_total_s"] = time.perf_counter() - t_start
+    return metrics
+
+
+def _plot(results, runs, config):
+    from dnnism_drake.analysis.plots import figure_grid, finish, label_axes, shade_window
+
+    labels = {"idc_exact": "IDC, exact model", "idc_mismatch": "IDC, wrong model",
+              "dnn_ism_mismatch": "DNN-ISM (no model), wrong plant",
+              "idc_exact_stiff": "IDC stiff, exact", "idc_mismatch_stiff": "IDC stiff, wrong model"}
+    title = f"Model mismatch: {config.payload_mass:g} kg payload, link masses x{config.mass_scale:g}"
+    fig, ax = figure_grid(2, 1, sharex=False, row_height=2.4, title=title)
+    for k, rr in runs.items():
+        e = np.maximum(rr.q_err_norm, 1e-9)
+        ls = ":" if k.endswith("stiff") else "-"
+        ax[0].semilogy(rr.t[::10], e[::10], ls=ls, label=labels[k])
+    shade_window(ax[0], config.rms_window_start, config.duration)
+    label_axes(ax[0], "||q − q*||", "rad", xlabel=True)
+    names = list(runs)
+    vals = []
+    for k in names:
+        e = runs[k].x[:, :7] - runs[k].q_ref
+        v = C.window_rms_norm(runs[k].t, e, config.rms_window_start, duration=config.duration)
+        vals.append(np.nan if v is None else v)
+    ax[1].bar(range(len(names)), vals, color=[f"C{i}" for i in range(len(names))])
+    ax[1].set_yscale("log")
+    ax[1].set_xticks(range(len(names)), [labels[k].replace(", ", "\n") for k in names], fontsize=7)
+    label_axes(ax[1], f"RMS ||q − q*|| on [{config.rms_window_start:g}, {config.duration:g}] s", "rad")
+    ax[1].grid(True, axis="y", alpha=0.3)
+    results.save_figure(finish(fig, ax[:1]), "model_mismatch")
+
+
+EXPERIMENT = Experiment(
+    name="panda-model-mismatch",
+    summary="beyond the thesis: Drake IDC with exact / wrong model vs DNN-ISM on a mismatched Panda",
+    config_type=PandaModelMismatchConfig,
+    run=run,
+)

@@ -1,0 +1,100 @@
+"""panda-dnn-ism (§5.5.2, Figs. 5.5-5.7): short physics checks by default, A3 in full (slow)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from diagrams import _ch5_panda as C
+from diagrams import panda_dnn_ism as P
+from dnnism_drake.experiments import Results
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """3 s of the experiment, adaptive and frozen (the rotor-off variant is not run)."""
+    out = tmp_path_factory.mktemp("panda_dnn_ism")
+    cfg = dataclasses.replace(P.PandaDnnIsmConfig(), duration=3.0, rotor_off_variant=False)
+    metrics = P.run(cfg, Results(out), progress=False)
+    return cfg, metrics, out
+
+
+def test_sigma_starts_at_zero_and_the_loop_does_not_diverge(short_run):
+    _, m, _ = short_run
+    assert m["sigma_t0"] == 0.0                       # A6: sigma(t0) = 0 (P2)
+    assert m["diverged"] is False and m["failure"] is None
+    assert m["frozen_diverged"] is False
+
+
+def test_practical_sliding_band_and_phase_2(short_run):
+    cfg, m, out = short_run
+    assert m["max_norm_sigma_after_2s"] <= 5e-3       # A3 band, on [2, 3] s
+    assert m["t1"] is not None and cfg.controller.supervisor.t_arm <= m["t1"] < 2.0
+    data = np.load(out / "adaptive.npz")
+    # weights constant after t1 (A6), gains non-decreasing after t1
+    after = data["t"] > m["t1"] + 1e-3
+    key = "weight_norms" if "weight_norms" in data.files else "block_norms2"
+    wn = data[key][after]
+    assert np.ptp(wn, axis=0).max() == 0.0
+    assert np.all(np.diff(data["rho_hat"][after], axis=0) >= 0)
+
+
+def test_adaptation_lowers_the_gain_against_frozen_weights(short_run):
+    """A3(f) on the window the short run reaches: mean ρ on [1, 3] s adaptive <= 0.9x frozen."""
+    _, _, out = short_run
+    a, f = np.load(out / "adaptive.npz"), np.load(out / "frozen.npz")
+    mean = lambda d: float(np.mean(d["rho"][(d["t"] >= 1.0) & (d["t"] <= 3.0)]))  # noqa: E731
+    assert mean(a) <= 0.9 * mean(f), (mean(a), mean(f))
+
+
+def test_windows_the_short_run_does_not_reach_are_null(short_run, tmp_path):
+    _, m, out = short_run
+    for key in ("max_norm_q_err_after_5s", "mean_rho_5_15", "mean_rho_5_15_frozen"):
+        assert m[key] is None
+    Results(tmp_path).save_metrics(m)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert saved["mean_rho_5_15"] is None and saved["a3"]["q_err_le_1e-2_after_5s"] is None
+    for fig in ("fig5_5_tracking", "fig5_6_control", "fig5_7_rho"):
+        assert (out / f"{fig}.png").is_file()
+
+
+def test_frozen_controller_is_the_same_seed_without_adaptation():
+    cfg = P.PandaDnnIsmConfig()
+    fr = P.frozen_controller(cfg.controller)
+    assert fr.adapt_weights is False and fr.seed == cfg.controller.seed
+    assert fr.supervisor.t_arm == 0.0 and fr.supervisor.t_dwell == 0.0
+    assert cfg.controller.adapt_weights is True
+
+
+def test_controller_output_has_no_feedthrough_in_the_loop():
+    from dnnism_drake.plants.panda.station import PandaConfig
+
+    cfg = P.PandaDnnIsmConfig()
+    loop = C.build_panda_dnn_ism(cfg.controller, PandaConfig(collision_geometry=False),
+                                 cfg.reference.trajectory(), disturbance=C.panda_disturbance())
+    ctrl = loop.controller
+    assert not ctrl.HasDirectFeedthrough(ctrl.GetInputPort("x").get_index(), ctrl.GetOutputPort("u").get_index())
+
+
+def test_config_validation_names_the_field():
+    from dnnism_drake.errors import ConfigError
+
+    cfg = P.PandaDnnIsmConfig()
+    with pytest.raises(ConfigError, match="plot_torque_limit"):
+        dataclasses.replace(cfg, plot_torque_limit=0.0).validate()
+    with pytest.raises(ConfigError, match="integrator"):
+        C.SimulationConfig(integrator="rk45").validate()
+
+
+@pytest.mark.slow
+def test_a3_full_length(tmp_path):
+    """A3 (spec-ch5 §4.2 as amended in §7) on the default model, 15 s, 150,000 samples."""
+    cfg = dataclasses.replace(P.PandaDnnIsmConfig(), rotor_off_variant=False)
+    m = P.run(cfg, Results(tmp_path), progress=False)
+    assert m["diverged"] is False
+    assert m["max_norm_sigma_after_2s"] <= 5e-3, m["max_norm_sigma_after_2s"]
+    assert m["max_norm_q_err_after_5s"] <= 1e-2, m["max_norm_q_err_after_5s"]
+    assert 2.0 <= m["mean_rho_5_15"] <= 8.0, m["mean_rho_5_15"]
+    assert m["mean_rho_5_15"] <= 0.9 * m["mean_rho_5_15_frozen"], (m["mean_rho_5_15"], m["mean_rho_5_15_frozen"])
+    assert m["max_abs_tau_after_1s"] < m["max_abs_tau"]   # the spikes are in the first second

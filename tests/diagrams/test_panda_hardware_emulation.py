@@ -1,0 +1,59 @@
+"""panda-hardware-emulation (§5.6): short checks of the filter and the effort clamp; A4 (slow)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from diagrams import panda_hardware_emulation as H
+from dnnism_drake.experiments import Results
+from dnnism_drake.plants.panda import TAU_MAX
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hw")
+    cfg = dataclasses.replace(H.PandaHardwareEmulationConfig(), duration=1.5)
+    return cfg, H.run(cfg, Results(out), progress=False), out
+
+
+def test_controller_is_the_section_5_6_one():
+    c = H.hardware_controller_config()
+    assert c.period == pytest.approx(1 / 800)
+    assert c.phi.hidden == [16, 16] and c.psi.hidden == [16] * 5
+    assert (c.phi.learning_rate, c.psi.learning_rate) == (50.0, 250.0)
+    assert (c.nominal.kp, c.nominal.kd) == (1.0, 1.0)
+    assert (c.gain.rho1, c.gain.rho2) == (1.5, 0.75)
+    assert c.switching.filtered and c.switching.mu == 0.01
+
+
+def test_no_divergence_and_sigma_starts_at_zero(short_run):
+    _, m, out = short_run
+    assert m["diverged"] is False and m["diverged_unfiltered"] is False
+    sig = np.load(out / "filtered.npz")["sigma"]
+    assert sig.shape[1] == 7
+
+
+def test_the_filter_bounds_the_torque_rate(short_run):
+    """The average control (5.67)-(5.68) turns the ±ρ flips of u_r into a continuous u:
+    its largest sample-to-sample rate is well below the unfiltered law's."""
+    _, m, _ = short_run
+    assert m["max_abs_du_dt"] < 0.5 * m["max_abs_du_dt_unfiltered"], (m["max_abs_du_dt"], m["max_abs_du_dt_unfiltered"])
+
+
+def test_the_plant_applies_at_most_the_effort_limits(short_run):
+    cfg, m, out = short_run
+    assert cfg.panda.effort_limits
+    assert m["max_abs_tau_applied"] <= float(np.max(TAU_MAX)) + 1e-9
+
+
+@pytest.mark.slow
+def test_a4_full_length(tmp_path):
+    """A4 (spec-ch5 §4.2): tracking within 1e-2 rad on [40, 60] s; the filtered run's σ RMS
+    is not above the unfiltered one and <= 5e-2."""
+    m = H.run(H.PandaHardwareEmulationConfig(), Results(tmp_path), progress=False)
+    assert m["diverged"] is False and m["diverged_unfiltered"] is False
+    assert m["max_norm_q_err_40_60"] <= 1e-2, m["max_norm_q_err_40_60"]
+    assert m["rms_norm_sigma_40_60"] <= m["rms_norm_sigma_40_60_unfiltered"], (
+        m["rms_norm_sigma_40_60"], m["rms_norm_sigma_40_60_unfiltered"])
+    assert m["rms_norm_sigma_40_60"] <= 5e-2
