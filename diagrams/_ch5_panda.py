@@ -30,7 +30,11 @@ Closed loops (shared by ``panda-dnn-ism``, ``panda-hardware-emulation``,
 * :func:`build_panda_idc`: the same loop under Drake's C++ ``InverseDynamicsController``
   with its own (possibly wrong) internal model, sampled by a ``ZeroOrderHold``;
 * :func:`simulate_loop` -> :class:`LoopRun` (q(0) = q*(0), q̇(0) = 0; NaN/inf ends the run
-  early and is reported), :func:`time_loop` for benchmarks, :func:`diverged`.
+  early and is reported), :func:`time_loop` for benchmarks, :func:`diverged`;
+* ``replay_period=`` of either builder: a Meshcat recorder on the station's SceneGraph
+  (:func:`add_loop_replay`); :func:`save_loop_replay` writes the self-contained
+  ``replay.html`` after the run. Its frames are taken on controller sample times
+  (:func:`replay_frame_period`), so the recording leaves the simulation bit-for-bit unchanged.
 
 Log timing: a sink publishing at t_k reads the controller's sample of t_{k-1} (Drake runs
 publish events before the discrete update of the same time), so the controller logs are
@@ -43,7 +47,7 @@ import math
 import numpy as np
 
 from dnnism_drake.analysis import metrics as M
-from dnnism_drake.errors import ConfigError, as_vector
+from dnnism_drake.errors import ConfigError, as_vector, check_positive
 
 PI = math.pi
 
@@ -402,6 +406,11 @@ class SimulationConfig:
         divergence_threshold: a run counts as diverged if ||q − q*|| exceeds this [rad]
             or the simulation stops on NaN/inf (π: no bounded closed loop gets there from
             q(0) = q*(0)) [our choice; the dissertation gives no criterion].
+        replay_period: frame period of ``replay.html`` [s], rounded up to a whole number of
+            controller periods (:func:`replay_frame_period`: frames between samples would
+            split integrator steps and change the results, ~1e-7 rad in 0.5 s for 1/32 s at
+            Ts = 1e-4 s). Default 0.04 s (25 frames/s; a 15-60 s run records 375-1500
+            frames at negligible cost), a whole number of periods at both 1e-4 s and 1/800 s.
     """
 
     integrator: str = "semi_explicit_euler"
@@ -409,12 +418,14 @@ class SimulationConfig:
     step: float = 0.0
     log_period: float = 1e-3
     divergence_threshold: float = PI
+    replay_period: float = 0.04
 
     def validate(self) -> None:
         w = "SimulationConfig"
         if self.integrator not in INTEGRATORS:
             raise ConfigError(f"{w}.integrator={self.integrator!r}; allowed: {INTEGRATORS}")
-        for name, zero_ok in (("step", True), ("log_period", False), ("divergence_threshold", False)):
+        for name, zero_ok in (("step", True), ("log_period", False), ("divergence_threshold", False),
+                              ("replay_period", False)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
                 raise ConfigError(f"{w}.{name}={v!r} must be finite and {'>= 0' if zero_ok else '> 0'}")
@@ -469,6 +480,7 @@ class PandaLoop:
     traj: SinusoidalTrajectory
     period: float
     loggers: dict
+    replay: object = None  # ReplayHandles of add_loop_replay, or None
 
 
 def _selector(slices, total: int) -> np.ndarray:
@@ -476,6 +488,48 @@ def _selector(slices, total: int) -> np.ndarray:
     D = np.zeros((len(rows), total))
     D[np.arange(len(rows)), rows] = 1.0
     return D
+
+
+#: Initial viewpoint of the loops' replays (world frame, m): the arm is at the origin; this
+#: looks at its workspace from the front right, slightly above (q1* swings it about z).
+REPLAY_CAMERA_POSITION = (1.3, -1.0, 0.9)
+REPLAY_CAMERA_TARGET = (0.0, 0.0, 0.4)
+
+
+def replay_frame_period(replay_period: float, control_period: float) -> float:
+    """``replay_period`` rounded up to a whole number (>= 1) of ``control_period`` (never a
+    finer frame period than asked for).
+
+    The recorder's publish events then fall on controller sample times, where the fixed-step
+    integrator ends a step anyway; a period off that grid would make the simulator end a
+    step at every frame and so change the trajectory.
+    """
+    Ts = check_positive("replay_frame_period", "control_period", control_period)
+    P = check_positive("replay_frame_period", "replay_period", replay_period)
+    return max(1, math.ceil(P / Ts - 1e-9)) * Ts
+
+
+def add_loop_replay(builder, panda, control_period: float, replay_period: float):
+    """Adds a Meshcat recorder (localhost server, recording only, no live updates) on the
+    station's SceneGraph (illustration role: the Panda's visual geometry); returns its
+    :class:`~dnnism_drake.analysis.replay.ReplayHandles`."""
+    from dnnism_drake.analysis.replay import add_replay_recorder
+
+    return add_replay_recorder(builder, panda.scene_graph,
+                               publish_period=replay_frame_period(replay_period, control_period),
+                               live=False, camera_position=REPLAY_CAMERA_POSITION,
+                               camera_target=REPLAY_CAMERA_TARGET)
+
+
+def save_loop_replay(loop: PandaLoop, path):
+    """Writes the recording of ``loop``'s last simulation as a self-contained HTML file;
+    returns the path (None if the loop was built without ``replay_period``). Call it after
+    :func:`simulate_loop` (a run stopped early keeps the frames up to that time)."""
+    from dnnism_drake.analysis.replay import save_replay
+
+    if loop.replay is None:
+        return None
+    return save_replay(loop.replay, path)
 
 
 def add_loop_loggers(builder, panda, controller, period: float, log_period: float, *,
@@ -503,13 +557,15 @@ def add_loop_loggers(builder, panda, controller, period: float, log_period: floa
 def build_panda_dnn_ism(controller_config, panda_config, traj: SinusoidalTrajectory, *,
                         disturbance: SinusoidalTrajectory | None, injection: str = "acceleration",
                         log_period: float = 1e-3, log_applied: bool = False,
-                        name: str = "dnn_ism", full_logs: bool = True) -> PandaLoop:
+                        name: str = "dnn_ism", full_logs: bool = True,
+                        replay_period: float | None = None) -> PandaLoop:
     """The closed loop of Fig. 5.1 on the Panda station: reference -> DnnIsmController -> plant.
 
     The station is built with ``disturbance="none"`` and h (if any) is injected by
     :func:`add_disturbance_injection`. The plant's initial state is set by
     :func:`simulate_loop` (q(0) = q*(0), q̇(0) = 0 unless told otherwise). With
     ``full_logs=False`` only x is logged, at ``log_period`` (for timing: use :func:`time_loop`).
+    With ``replay_period`` [s] a Meshcat recorder is attached (:func:`add_loop_replay`).
     """
     from pydrake.systems.framework import DiagramBuilder
 
@@ -534,7 +590,9 @@ def build_panda_dnn_ism(controller_config, panda_config, traj: SinusoidalTraject
         from pydrake.systems.primitives import LogVectorOutput
 
         loggers = {"x": LogVectorOutput(panda.state_output, builder, log_period)}
-    return PandaLoop(builder.Build(), panda, ctrl, traj, float(controller_config.period), loggers)
+    period = float(controller_config.period)
+    replay = None if replay_period is None else add_loop_replay(builder, panda, period, replay_period)
+    return PandaLoop(builder.Build(), panda, ctrl, traj, period, loggers, replay)
 
 
 def simulate_loop(loop: PandaLoop, duration: float, sim: SimulationConfig, *, progress: bool = False,
@@ -649,13 +707,14 @@ def make_control_plant(panda_config):
 def build_panda_idc(model_config, panda_config, traj: SinusoidalTrajectory, *, kp, kd, ki=0.0,
                     period: float, disturbance: SinusoidalTrajectory | None,
                     injection: str = "acceleration", log_period: float = 1e-3,
-                    log_applied: bool = False, full_logs: bool = True) -> PandaLoop:
+                    log_applied: bool = False, full_logs: bool = True,
+                    replay_period: float | None = None) -> PandaLoop:
     """The Panda under Drake's C++ ``InverseDynamicsController`` (computed torque with the
     reference acceleration as feed-forward), sampled with a ``ZeroOrderHold`` of ``period``.
 
     The controller's internal plant is built from ``model_config``; the simulated plant from
     ``panda_config`` (they differ in a model-mismatch study). τ = M̂(q)(q̈* + Kp e_q + Kd e_q̇ +
-    Ki ∫e_q) + Ĉ(q, q̇) q̇ with e = x* − x.
+    Ki ∫e_q) + Ĉ(q, q̇) q̇ with e = x* − x. ``replay_period``: as in :func:`build_panda_dnn_ism`.
     """
     from pydrake.systems.controllers import InverseDynamicsController
     from pydrake.systems.framework import DiagramBuilder
@@ -689,7 +748,8 @@ def build_panda_idc(model_config, panda_config, traj: SinusoidalTrajectory, *, k
         loggers["x_full"] = LogVectorOutput(panda.state_output, builder, float(period))
     if log_applied:
         loggers["tau_applied"] = LogVectorOutput(panda.net_actuation_output, builder, float(period))
-    return PandaLoop(builder.Build(), panda, idc, traj, float(period), loggers)
+    replay = None if replay_period is None else add_loop_replay(builder, panda, float(period), replay_period)
+    return PandaLoop(builder.Build(), panda, idc, traj, float(period), loggers, replay)
 
 
 def diverged(run: LoopRun, duration: float, sim: SimulationConfig) -> bool:

@@ -25,6 +25,10 @@ figures for the variants under ``frozen_*`` / ``rotor_off_*``, and ``wall_time_s
 wall time of the adaptive run's 150,000 steps (``wall_time_total_s`` for all runs). A
 window the (shortened) run does not reach is ``null``.
 
+``replay.html``: a self-contained 3D replay (Meshcat, opens offline in a browser) of the
+adaptive run, 25 frames/s (``simulation.replay_period``); the frozen and rotor-off runs
+look the same to the eye and are not recorded. ``--set replay=false`` skips it.
+
 Notes:
     * [UNSURE] reference constants a1 = π/2, a2 = −π/4, a4 = −5π/6, a6 = π/2, a7 = −π/4
       (:class:`~diagrams._ch5_panda.PandaSimReferenceConfig`); a6 = π/2 rather than the
@@ -76,6 +80,8 @@ class PandaDnnIsmConfig:
             (reported only; review-ch5 §2.4).
         plot_torque_limit: the |u| axis limit of the Fig. 5.6 plot [N m] (the dissertation's
             axes are clipped too; spikes are reported in metrics.json).
+        replay: write ``replay.html``, a self-contained Meshcat replay of the main (adaptive)
+            run; ``--set replay=false`` to skip (frame period ``simulation.replay_period``).
     """
 
     duration: float = 15.0
@@ -88,6 +94,7 @@ class PandaDnnIsmConfig:
     frozen_phase2_from_t0: bool = True
     rotor_off_variant: bool = True
     plot_torque_limit: float = 20.0
+    replay: bool = True
 
     def validate(self) -> None:
         w = "PandaDnnIsmConfig"
@@ -212,9 +219,13 @@ def run(config: PandaDnnIsmConfig, results, progress: bool = True) -> dict:
         variants.append(("rotor_off", config.controller, dataclasses.replace(config.panda, reflected_inertia=False)))
     runs, per = {}, {}
     for name, ctrl_cfg, panda_cfg in variants:
+        record = config.replay and name == "adaptive"
         loop = C.build_panda_dnn_ism(ctrl_cfg, panda_cfg, traj, disturbance=dist,
-                                     injection=config.disturbance.injection, log_period=sim.log_period)
+                                     injection=config.disturbance.injection, log_period=sim.log_period,
+                                     replay_period=sim.replay_period if record else None)
         rr = C.simulate_loop(loop, config.duration, sim, progress=progress, desc=f"panda-dnn-ism {name}")
+        if record:
+            C.save_loop_replay(loop, results.path("replay.html"))
         runs[name] = rr
         per[name] = run_metrics(rr, config.duration, sim, varsigma)
         per[name]["wall_time_s"] = rr.wall_time_s

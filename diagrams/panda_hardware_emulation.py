@@ -16,6 +16,10 @@ to the robot motor". Here the same controller runs on the project's Panda model:
 
 A second run without the filter (u = u_n + u_r) gives the A4 comparison.
 
+``replay.html``: a self-contained 3D replay (Meshcat, opens offline in a browser) of the
+filtered run, 25 frames/s (``simulation.replay_period``, 32 controller periods); the
+unfiltered run is not recorded. ``--set replay=false`` skips it.
+
 metrics.json: ``rms_norm_sigma_40_60`` (filtered), ``rms_norm_sigma_40_60_unfiltered``,
 ``max_norm_q_err_40_60``, ``max_abs_tau`` (commanded; ``max_abs_tau_applied`` after the
 clamp), ``phase2_reached`` (and ``t1``), the torque-rate figures
@@ -88,6 +92,8 @@ class PandaHardwareEmulationConfig:
             spec prototype's plant step]; the controller samples at Ts.
         compare_unfiltered: also run without the filter (A4: the filtered σ RMS must not
             exceed the unfiltered one).
+        replay: write ``replay.html``, a self-contained Meshcat replay of the main (filtered)
+            run; ``--set replay=false`` to skip (frame period ``simulation.replay_period``).
     """
 
     duration: float = 60.0
@@ -97,6 +103,7 @@ class PandaHardwareEmulationConfig:
     disturbance: C.PandaDisturbanceConfig = dataclasses.field(default_factory=C.PandaDisturbanceConfig)
     simulation: C.SimulationConfig = dataclasses.field(default_factory=_sim_default)
     compare_unfiltered: bool = True
+    replay: bool = True
 
     def validate(self) -> None:
         w = "PandaHardwareEmulationConfig"
@@ -172,10 +179,13 @@ def run(config: PandaHardwareEmulationConfig, results, progress: bool = True) ->
             config.controller, switching=dataclasses.replace(config.controller.switching, filtered=False))))
     runs, per = {}, {}
     for name, ctrl_cfg in variants:
+        record = config.replay and name == "filtered"
         loop = C.build_panda_dnn_ism(ctrl_cfg, config.panda, traj, disturbance=dist,
                                      injection=config.disturbance.injection, log_period=sim.log_period,
-                                     log_applied=True)
+                                     log_applied=True, replay_period=sim.replay_period if record else None)
         rr = C.simulate_loop(loop, config.duration, sim, progress=progress, desc=f"hardware-emulation {name}")
+        if record:
+            C.save_loop_replay(loop, results.path("replay.html"))
         runs[name] = rr
         per[name] = run_metrics(rr, config.duration, sim, float(ctrl_cfg.period))
         C.save_run(results, name, rr, traj)

@@ -22,6 +22,12 @@ metrics.json: ``rms_q_err_idc_exact``, ``rms_q_err_idc_mismatch``,
 (the DNN-ISM's learning transient and the nominal poles' decay from the start at rest are
 excluded, as A3 does from 5 s), the same over the whole run (``*_full``), the maxima, the
 stiff-IDC figures and the ratios.
+
+Replays (self-contained Meshcat HTML, open offline in a browser; 25 frames/s,
+``simulation.replay_period``): ``replay.html`` of the main run (c), and
+``replay_idc_exact.html``, ``replay_idc_mismatch.html`` of (a) and (b) for the side-by-side
+look (the IDC loops are all C++; a recording costs < 0.1 s and ~3 MB for 15 s). The stiff-IDC
+variants are not recorded. ``--set replay=false`` skips all three.
 """
 
 import dataclasses
@@ -34,6 +40,11 @@ from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_sim_config
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Experiment
 from dnnism_drake.plants.panda.station import PandaConfig
+
+
+#: The recorded runs and their replay files (``replay.html`` is the main run).
+REPLAY_FILES = {"dnn_ism_mismatch": "replay.html", "idc_exact": "replay_idc_exact.html",
+                "idc_mismatch": "replay_idc_mismatch.html"}
 
 
 def _nominal_default() -> PandaConfig:
@@ -61,6 +72,9 @@ class PandaModelMismatchConfig:
             computed-torque tuning (landscape §3.0), on both plants.
         rms_window_start: start of the RMS window [s] (5: A3's tracking window).
         simulation: integrator and logging (fixed-step semi-implicit Euler at Ts).
+        replay: write ``replay.html`` (the main run, DNN-ISM on the wrong plant) and
+            ``replay_idc_exact.html`` / ``replay_idc_mismatch.html``; ``--set replay=false``
+            to skip (frame period ``simulation.replay_period``).
     """
 
     duration: float = 15.0
@@ -79,6 +93,7 @@ class PandaModelMismatchConfig:
     stiff_kd: float = 20.0
     rms_window_start: float = 5.0
     simulation: C.SimulationConfig = dataclasses.field(default_factory=C.SimulationConfig)
+    replay: bool = True
 
     def validate(self) -> None:
         w = "PandaModelMismatchConfig"
@@ -129,14 +144,19 @@ def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dic
                  ("idc_mismatch_stiff", "idc", wrong, config.stiff_kp, config.stiff_kd)]
     runs, per = {}, {}
     for name, kind, plant_cfg, kp, kd in plan:
+        replay_file = REPLAY_FILES.get(name) if config.replay else None
+        rp = sim.replay_period if replay_file else None
         if kind == "idc":
             loop = C.build_panda_idc(nominal, plant_cfg, traj, kp=kp, kd=kd, ki=config.ki, period=Ts,
                                      disturbance=dist, injection=config.disturbance.injection,
-                                     log_period=sim.log_period)
+                                     log_period=sim.log_period, replay_period=rp)
         else:
             loop = C.build_panda_dnn_ism(config.controller, plant_cfg, traj, disturbance=dist,
-                                         injection=config.disturbance.injection, log_period=sim.log_period)
+                                         injection=config.disturbance.injection, log_period=sim.log_period,
+                                         replay_period=rp)
         rr = C.simulate_loop(loop, T, sim, progress=progress, desc=f"model-mismatch {name}")
+        if replay_file:
+            C.save_loop_replay(loop, results.path(replay_file))
         runs[name] = rr
         per[name] = _errs(rr, config.rms_window_start, T)
         per[name]["diverged"] = C.diverged(rr, T, sim)

@@ -1,7 +1,9 @@
 """panda-dnn-ism (§5.5.2, Figs. 5.5-5.7): short physics checks by default, A3 in full (slow)."""
 
+import base64
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -9,6 +11,16 @@ import pytest
 from diagrams import _ch5_panda as C
 from diagrams import panda_dnn_ism as P
 from dnnism_drake.experiments import Results
+
+
+def replay_commands(path) -> list[bytes]:
+    """The Meshcat commands (msgpack bytes) a replay.html feeds its viewer; fails the test if
+    the page would fetch anything that is not inline (``data:``) or would connect to a server."""
+    text = path.read_text(encoding="utf-8")
+    urls = re.findall(r'fetch\("([^"]*)"\)', text)
+    assert urls and all(u.startswith("data:application/octet-binary;base64,") for u in urls)
+    assert "<script src=" not in text and "viewer.connect(" not in text
+    return [base64.b64decode(u.split(",", 1)[1]) for u in urls]
 
 
 @pytest.fixture(scope="module")
@@ -57,6 +69,55 @@ def test_windows_the_short_run_does_not_reach_are_null(short_run, tmp_path):
     assert saved["mean_rho_5_15"] is None and saved["a3"]["q_err_le_1e-2_after_5s"] is None
     for fig in ("fig5_5_tracking", "fig5_6_control", "fig5_7_rho"):
         assert (out / f"{fig}.png").is_file()
+
+
+def test_replay_of_the_adaptive_run_is_self_contained(short_run):
+    cfg, _, out = short_run
+    assert cfg.replay is True
+    cmds = replay_commands(out / "replay.html")
+    anims = [c for c in cmds if b"set_animation" in c[:32]]
+    assert len(anims) == 1 and b"/drake/visualizer/panda" in anims[0]
+    assert sum(b"set_object" in c[:32] for c in cmds) >= 8      # the link meshes (link0..link7)
+    assert not list(out.glob("replay_*.html"))                   # frozen run not recorded
+
+
+def test_replay_loads_in_headless_chromium(short_run):
+    from dnnism_drake.analysis.replay import find_chromium, verify_replay_html
+
+    if find_chromium() is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install chromium; CI installs it)")
+    cfg, _, out = short_run
+    report = verify_replay_html(out / "replay.html")
+    assert report["errors"] == [], report["errors"]
+    assert report["viewer"] and report["webgl"] and report["meshes"] >= 8
+    assert "panda" in report["paths"]
+    assert report["tracks"] >= 8                                  # the moving links
+    frame = C.replay_frame_period(cfg.simulation.replay_period, cfg.controller.period)
+    assert report["duration"] == pytest.approx(cfg.duration, abs=frame + 1e-9)
+
+
+def test_replay_false_skips_the_file_and_the_recording_does_not_change_the_run(short_run, tmp_path):
+    """The frames are on controller sample times, so the recorder ends no extra integrator
+    step: the first 0.5 s of the recorded run and of an unrecorded one are bit-for-bit equal."""
+    cfg, _, out = short_run
+    short = dataclasses.replace(cfg, duration=0.5, compare_frozen=False, replay=False)
+    P.run(short, Results(tmp_path), progress=False)
+    assert not (tmp_path / "replay.html").exists()
+    a, b = np.load(out / "adaptive.npz"), np.load(tmp_path / "adaptive.npz")
+    n = int(np.searchsorted(b["t_x"], 0.5 - 1e-3))
+    assert n > 400 and np.array_equal(a["t_x"][:n], b["t_x"][:n])
+    assert np.array_equal(a["x"][:n], b["x"][:n])
+
+
+def test_replay_frames_fall_on_controller_samples():
+    assert C.replay_frame_period(0.04, 1e-4) == 400 * 1e-4
+    assert C.replay_frame_period(1 / 32, 1e-4) == 313 * 1e-4      # 1/32 s is off the 1e-4 grid
+    assert C.replay_frame_period(0.04, 1 / 800) == 32 / 800
+    assert C.replay_frame_period(1e-6, 1e-4) == 1e-4              # at least one period
+    from dnnism_drake.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="replay_period"):
+        C.SimulationConfig(replay_period=0.0).validate()
 
 
 def test_frozen_controller_is_the_same_seed_without_adaptation():

@@ -41,6 +41,15 @@ def test_the_filter_bounds_the_torque_rate(short_run):
     assert m["max_abs_du_dt"] < 0.5 * m["max_abs_du_dt_unfiltered"], (m["max_abs_du_dt"], m["max_abs_du_dt_unfiltered"])
 
 
+def test_replay_of_the_filtered_run_is_written(short_run):
+    cfg, _, out = short_run
+    assert cfg.replay is True
+    text = (out / "replay.html").read_text(encoding="utf-8")
+    assert text.lstrip().startswith("<!DOCTYPE html>") and "MeshCat.Viewer" in text
+    assert "<script src=" not in text and len(text) > 1_000_000   # viewer, meshes and animation inline
+    assert not list(out.glob("replay_*.html"))                     # the unfiltered run is not recorded
+
+
 def test_the_plant_applies_at_most_the_effort_limits(short_run):
     cfg, m, out = short_run
     assert cfg.panda.effort_limits

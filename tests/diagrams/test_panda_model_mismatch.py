@@ -43,6 +43,12 @@ def test_short_run_reports_the_three_rms(tmp_path):
     for k in ("idc_exact", "idc_mismatch", "dnn_ism_mismatch"):
         assert m[f"rms_q_err_{k}"] > 0 and m[f"diverged_{k}"] is False
     assert (tmp_path / "model_mismatch.png").is_file()
+    # replays: the main run (DNN-ISM) as replay.html, the two IDC runs beside it
+    assert cfg.replay is True
+    assert {p.name for p in tmp_path.glob("replay*.html")} == set(MM.REPLAY_FILES.values())
+    for name in MM.REPLAY_FILES.values():
+        text = (tmp_path / name).read_text(encoding="utf-8")
+        assert "MeshCat.Viewer" in text and "<script src=" not in text and len(text) > 1_000_000
 
 
 def test_validation():
