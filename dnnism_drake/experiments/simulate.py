@@ -6,12 +6,15 @@ import sys
 
 
 def advance_with_progress(simulator, t_final: float, *, progress: bool = True,
-                          desc: str = "simulating", chunks: int = 200) -> None:
-    """Calls ``simulator.AdvanceTo`` up to ``t_final`` seconds, showing a tqdm bar.
+                          desc: str = "simulating", updates: int = 200) -> None:
+    """Calls ``simulator.AdvanceTo(t_final)``, showing a tqdm bar in simulated seconds.
 
-    The bar counts simulated seconds. It is shown only when ``progress`` is true and the
-    run is long enough to be worth it; output goes to stderr so that metrics printed on
-    stdout stay clean.
+    The bar is driven by a simulator monitor (called after every step), not by splitting the
+    run into chunks: extra ``AdvanceTo`` stops would make the error-controlled integrator take
+    different steps, so a run with the bar would differ (by round-off, which a chaotic or
+    diverging run amplifies) from one without it. With the monitor, results are identical
+    either way. Output goes to stderr so that metrics printed on stdout stay clean. A monitor
+    the caller had set is restored afterwards (and not called meanwhile).
     """
     context = simulator.get_context()
     t0 = context.get_time()
@@ -19,15 +22,29 @@ def advance_with_progress(simulator, t_final: float, *, progress: bool = True,
     if not progress or span <= 0:
         simulator.AdvanceTo(t_final)
         return
+    from pydrake.systems.framework import EventStatus
     from tqdm import tqdm
 
-    step = span / chunks
+    step = span / max(int(updates), 1)
+    shown = [t0, t0 + step]  # last time shown, next time to refresh
     with tqdm(total=round(span, 6), desc=desc, unit="sim s", file=sys.stderr,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} sim s "
                          "[{elapsed}<{remaining}]", mininterval=0.5) as bar:
-        t = t0
-        for k in range(1, chunks + 1):
-            t_next = t0 + span * k / chunks if k < chunks else t_final
-            simulator.AdvanceTo(t_next)
-            bar.update(t_next - t)
-            t = t_next
+
+        def monitor(root_context):
+            t = root_context.get_time()
+            if t >= shown[1]:
+                bar.update(t - shown[0])
+                shown[0], shown[1] = t, t + step
+            return EventStatus.Succeeded()
+
+        previous = simulator.get_monitor()
+        simulator.set_monitor(monitor)
+        try:
+            simulator.AdvanceTo(t_final)
+        finally:
+            if previous is None:
+                simulator.clear_monitor()
+            else:
+                simulator.set_monitor(previous)
+        bar.update(t_final - shown[0])
