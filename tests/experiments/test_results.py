@@ -52,7 +52,7 @@ def test_advance_with_progress_reaches_the_final_time(capsys):
     src = b.AddSystem(ConstantVectorSource([2.0]))
     b.Connect(src.get_output_port(), integ.get_input_port())
     sim = Simulator(b.Build())
-    advance_with_progress(sim, 1.5, progress=True, chunks=10, desc="test")
+    advance_with_progress(sim, 1.5, progress=True, updates=10, desc="test")
     assert sim.get_context().get_time() == 1.5
     assert sim.get_context().get_continuous_state_vector()[0] == pytest.approx(3.0)
     captured = capsys.readouterr()
