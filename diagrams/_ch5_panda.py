@@ -483,13 +483,6 @@ class PandaLoop:
     replay: object = None  # ReplayHandles of add_loop_replay, or None
 
 
-def _selector(slices, total: int) -> np.ndarray:
-    rows = [i for s in slices for i in range(s.start, s.stop)]
-    D = np.zeros((len(rows), total))
-    D[np.arange(len(rows)), rows] = 1.0
-    return D
-
-
 #: Initial viewpoint of the loops' replays (world frame, m): the arm is at the origin; this
 #: looks at its workspace from the front right, slightly above (q1* swings it about z).
 REPLAY_CAMERA_POSITION = (1.3, -1.0, 0.9)
@@ -535,12 +528,11 @@ def save_loop_replay(loop: PandaLoop, path):
 def add_loop_loggers(builder, panda, controller, period: float, log_period: float, *,
                      log_applied: bool = False) -> dict:
     """Adds the full-rate (selected signals, x) and plot-rate (all signals, x) loggers."""
-    from pydrake.systems.primitives import LogVectorOutput, MatrixGain
+    from pydrake.systems.primitives import LogVectorOutput
 
-    L = controller.core.layout
-    sl = [getattr(L, s) for s in FULL_RATE_SIGNALS]
-    sel = builder.AddNamedSystem("full_rate_selector", MatrixGain(_selector(sl, L.num_signals)))
-    builder.Connect(controller.GetOutputPort("signals"), sel.get_input_port())
+    from dnnism_drake.control.dnn_ism import add_signal_selector
+
+    sel = add_signal_selector(builder, controller, FULL_RATE_SIGNALS, name="full_rate_selector")
     loggers = {
         "sig_full": LogVectorOutput(sel.get_output_port(), builder, period),
         "x_full": LogVectorOutput(panda.state_output, builder, period),
@@ -676,11 +668,9 @@ def _collect(loop: PandaLoop, ctx, wall: float, failure, t_end: float) -> LoopRu
         sig = {"u": s}
         tl, log = tc, {"u": s}
     else:
-        sig, col = {}, 0
-        for name in FULL_RATE_SIGNALS:
-            k = getattr(layout, name).stop - getattr(layout, name).start
-            sig[name] = s[:, col:col + k]
-            col += k
+        from dnnism_drake.control.dnn_ism import split_selected_signals
+
+        sig = split_selected_signals(s, loop.controller, FULL_RATE_SIGNALS)
         tl, sl = get("sig")
         tl, sl = tl[1:] - Ts, sl[1:]
         log = {name: sl[:, getattr(layout, name)] for name in layout.SIGNALS}

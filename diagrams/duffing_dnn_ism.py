@@ -116,19 +116,12 @@ class DnnIsmRun:
     block_labels: list
 
 
-def _selector(slices, total):
-    rows = [i for s in slices for i in range(s.start, s.stop)]
-    D = np.zeros((len(rows), total))
-    D[np.arange(len(rows)), rows] = 1.0
-    return D
-
-
 def build(config: DuffingDnnIsmConfig, *, make_controller=None):
     """The Diagram of the experiment; returns (diagram, plant, controller, loggers)."""
     from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import LogVectorOutput, MatrixGain, Sine
+    from pydrake.systems.primitives import LogVectorOutput, Sine
 
-    from dnnism_drake.control.dnn_ism import DnnIsmController
+    from dnnism_drake.control.dnn_ism import DnnIsmController, add_signal_selector
     from dnnism_drake.control.sources import piecewise_constant_source
     from dnnism_drake.plants.duffing import DuffingPlant
 
@@ -143,10 +136,8 @@ def build(config: DuffingDnnIsmConfig, *, make_controller=None):
     b.Connect(ctrl.GetOutputPort("u"), plant.GetInputPort("u"))
     b.Connect(plant.GetOutputPort("x"), ctrl.GetInputPort("x"))
     b.Connect(ref.get_output_port(), ctrl.GetInputPort("x_ref"))
-    L = ctrl.core.layout
     Ts = config.controller.period
-    sel = b.AddNamedSystem("full_rate", MatrixGain(_selector([getattr(L, s) for s in FULL_RATE], L.num_signals)))
-    b.Connect(ctrl.GetOutputPort("signals"), sel.get_input_port())
+    sel = add_signal_selector(b, ctrl, FULL_RATE, name="full_rate")
     loggers = {
         "sig": LogVectorOutput(sel.get_output_port(), b, Ts),
         "x": LogVectorOutput(plant.GetOutputPort("x"), b, Ts),
@@ -202,11 +193,9 @@ def simulate(config: DuffingDnnIsmConfig, *, progress: bool = False) -> DnnIsmRu
     # a sink publishing at t_k reads the sample of t_{k-1} (publish before update): re-time
     n = max(0, min(tx.size, ts.size - 1))
     t, x, s = tx[:n], x[:n], s[1:n + 1]
-    sig, col = {}, 0
-    for name in FULL_RATE:
-        k = getattr(L, name).stop - getattr(L, name).start
-        sig[name] = s[:, col:col + k]
-        col += k
+    from dnnism_drake.control.dnn_ism import split_selected_signals
+
+    sig = split_selected_signals(s, ctrl, FULL_RATE)
     tl, sl = data("slow")
     tl, sl = tl[1:] - Ts * config.save_every + Ts, sl[1:]   # the sample of t - Ts
     slow = {name: sl[:, getattr(L, name)] for name in L.SIGNALS}

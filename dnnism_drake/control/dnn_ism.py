@@ -212,6 +212,36 @@ class DnnIsmController(LeafSystem):
         return {name: getattr(L, name) for name in L.SIGNALS}
 
 
+def add_signal_selector(builder, controller: DnnIsmController, names, *, name: str = "signal_selector"):
+    """Adds a C++ MatrixGain that picks the named signals out of ``controller``'s ``signals``
+    output (in the order given), so that a full-rate logger records only those columns.
+
+    Returns the MatrixGain (its input is already connected); split a log of its output with
+    :func:`split_selected_signals`.
+    """
+    from pydrake.systems.primitives import MatrixGain
+
+    slices = controller.signal_slices()
+    rows = [i for nm in names for i in range(slices[nm].start, slices[nm].stop)]
+    D = np.zeros((len(rows), controller.core.layout.num_signals))
+    D[np.arange(len(rows)), rows] = 1.0
+    sel = builder.AddNamedSystem(name, MatrixGain(D))
+    builder.Connect(controller.GetOutputPort("signals"), sel.get_input_port())
+    return sel
+
+
+def split_selected_signals(data, controller: DnnIsmController, names) -> dict[str, np.ndarray]:
+    """Splits logged rows (time-major, (N, k_total)) of an :func:`add_signal_selector` output
+    back into ``{name: (N, k) array}``, in the same ``names`` order."""
+    slices = controller.signal_slices()
+    out, col = {}, 0
+    for nm in names:
+        k = slices[nm].stop - slices[nm].start
+        out[nm] = data[:, col:col + k]
+        col += k
+    return out
+
+
 def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, input_port=None,
                            known_f1=None, name: str = "dnn_ism") -> DnnIsmController:
     """Adds a :class:`DnnIsmController` and, if given, connects the plant's ports.

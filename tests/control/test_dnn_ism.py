@@ -413,3 +413,22 @@ def test_generic_plant_class_n3_m1_callable_f1():
             assert sig.max() <= dt * (max(rho) * 2.5 + 0.2)
         else:
             assert sig.max() < 0.05
+
+
+def test_signal_selector_picks_and_splits_named_signals():
+    """add_signal_selector + split_selected_signals round-trip the named columns."""
+    import numpy as np
+    from pydrake.systems.framework import DiagramBuilder
+
+    from dnnism_drake.control.dnn_ism import DnnIsmController, add_signal_selector, split_selected_signals
+
+    b = DiagramBuilder()
+    ctrl = b.AddSystem(DnnIsmController())
+    names = ("rho", "sigma", "rho_hat")
+    sel = add_signal_selector(b, ctrl, names)
+    D = sel.D()
+    sl = ctrl.signal_slices()
+    full = np.arange(D.shape[1], dtype=float)[None, :] + 0.5
+    parts = split_selected_signals(full @ D.T, ctrl, names)
+    for nm in names:
+        np.testing.assert_array_equal(parts[nm], full[:, sl[nm]])
