@@ -22,8 +22,9 @@ run passes its start.
 Closed loops (shared by ``panda-dnn-ism``, ``panda-hardware-emulation``,
 ``panda-model-mismatch``, the closed-loop benchmark and the Ch. 5 notebook):
 
-* :func:`add_disturbance_injection`: τ_d = M(q) h (or h) into the plant's applied
-  generalized force, from C++ blocks only;
+* the disturbance enters through
+  :func:`dnnism_drake.plants.panda.disturbance.add_disturbance_injection` (τ_d = M(q) h from
+  C++ blocks);
 * :func:`build_panda_dnn_ism`: reference -> ``DnnIsmController`` -> Panda station, with
   full-rate loggers of the signals the metrics need (:data:`FULL_RATE_SIGNALS`, through one
   C++ selector) and plot-rate loggers of everything;
@@ -48,6 +49,8 @@ import numpy as np
 
 from dnnism_drake.analysis import metrics as M
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
+from dnnism_drake.plants.panda.disturbance import DISTURBANCE_MODES as _INJECTIONS
+from dnnism_drake.plants.panda.disturbance import add_disturbance_injection
 
 PI = math.pi
 
@@ -227,9 +230,6 @@ class PandaHardwareReferenceConfig:
         return panda_hardware_reference(self.b1, self.b2, self.q4_offset, self.q5_frequency)
 
 
-_INJECTIONS = ("acceleration", "torque")
-
-
 @dataclasses.dataclass
 class PandaDisturbanceConfig:
     """The matched disturbance h(t) of §5.5.2 and where it enters the plant.
@@ -325,54 +325,6 @@ def window_max_abs(t, y, start, stop=None, *, duration):
     if not _covered(start, stop, duration):
         return None
     return _none_if_nan(M.max_abs_in_window(t, y, start, duration if stop is None else stop))
-
-
-def add_disturbance_injection(builder, panda, h_port, mode: str = "acceleration", name: str = "h_injection"):
-    """Feeds h into ``panda.plant``'s applied generalized force, all in C++ blocks.
-
-    ``"acceleration"`` (the form of (5.1)): τ_d = M(q) h, computed by Drake's
-    ``InverseDynamics`` (kInverseDynamics) evaluated at the state [q; 0] with the desired
-    acceleration h: at v = 0 the bias term vanishes and, with gravity off for the Panda, the
-    output is exactly M(q) h (reflected inertia and payload included; tested against
-    :func:`~dnnism_drake.plants.panda.dynamics.mass_matrix`). ``"torque"``: τ_d = h.
-
-    It does what the station's Python ``DisturbanceInjection`` does for
-    ``PandaConfig(disturbance=...)``, at a fraction of the per-step cost (the 150,000-step
-    §5.5.2 run evaluates it at every plant step); use it with ``PandaConfig(disturbance="none")``.
-    The payload must be the one in the plant's default parameters (``PandaConfig.payload_mass``),
-    since ``InverseDynamics`` keeps its own plant context. Returns the block that consumes h.
-    """
-    from pydrake.systems.controllers import InverseDynamics
-    from pydrake.systems.primitives import MatrixGain, PassThrough
-
-    plant = panda.plant
-    if plant.num_velocities() != panda.nq or plant.num_positions() != panda.nq:
-        raise ConfigError(f"add_disturbance_injection: the plant must hold only the Panda "
-                          f"(nq = {panda.nq}); it has {plant.num_positions()} positions")
-    if panda.disturbance_input is not None:
-        raise ConfigError("add_disturbance_injection: the station already injects a disturbance "
-                          f"(PandaConfig.disturbance={panda.config.disturbance!r}); use 'none'")
-    if mode not in _INJECTIONS:
-        raise ConfigError(f"add_disturbance_injection: mode={mode!r}; allowed: {_INJECTIONS}")
-    if mode == "torque":
-        sink = builder.AddNamedSystem(name, PassThrough(panda.nq))
-        builder.Connect(h_port, sink.get_input_port())
-        builder.Connect(sink.get_output_port(), plant.get_applied_generalized_force_input_port())
-        return sink
-    if panda.config.gravity:
-        raise ConfigError("add_disturbance_injection: 'acceleration' needs gravity off for the Panda "
-                          "(InverseDynamics would add -τ_g)")
-    n = panda.nq
-    select_q = np.zeros((2 * n, 2 * n))
-    select_q[:n, :n] = np.eye(n)
-    zero_v = builder.AddNamedSystem(f"{name}_q_only", MatrixGain(select_q))
-    inv = builder.AddNamedSystem(name, InverseDynamics(
-        plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics))
-    builder.Connect(panda.state_output, zero_v.get_input_port())
-    builder.Connect(zero_v.get_output_port(), inv.get_input_port_estimated_state())
-    builder.Connect(h_port, inv.get_input_port_desired_acceleration())
-    builder.Connect(inv.get_output_port_generalized_force(), plant.get_applied_generalized_force_input_port())
-    return inv
 
 
 def row_norms(a) -> np.ndarray:

@@ -52,6 +52,7 @@ from dnnism_drake.control.dnn_ism import DnnIsmController
 from dnnism_drake.control.dnn_ism_math import duffing_config, panda_sim_config
 from dnnism_drake.plants.duffing import DuffingPlant
 from dnnism_drake.plants.panda import PandaConfig, add_panda
+from dnnism_drake.plants.panda.disturbance import add_disturbance_injection
 from dnnism_drake.experiments import Results
 from diagrams import _ch5_panda as ch5
 
@@ -172,7 +173,7 @@ panda = add_panda(b, PandaConfig(effort_limits=False, collision_geometry=False))
 ctrl = b.AddNamedSystem("dnn_ism", DnnIsmController(cfg))
 x_ref, xdot_ref = ch5.add_reference_source(b, traj)                  # Sine + offset, C++ blocks
 h, _, _ = ch5.add_trajectory_source(b, ch5.panda_disturbance(), "h")
-ch5.add_disturbance_injection(b, panda, h, "acceleration")          # τ_d = M(q) h
+add_disturbance_injection(b, panda, h, "acceleration")               # τ_d = M(q) h (C++ blocks)
 b.Connect(panda.state_output, ctrl.GetInputPort("x"))
 b.Connect(x_ref, ctrl.GetInputPort("x_ref"))
 b.Connect(xdot_ref, ctrl.GetInputPort("xdot_ref"))

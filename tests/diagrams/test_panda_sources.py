@@ -3,6 +3,8 @@
 import math
 
 import numpy as np
+
+from dnnism_drake.plants.panda.disturbance import add_disturbance_injection
 import pytest
 
 from diagrams import _ch5_panda as C
@@ -111,7 +113,7 @@ def test_cpp_disturbance_injection_is_m_of_q_times_h(reflected_inertia):
                                      collision_geometry=False))
     h = np.array([0.1, -0.2, 0.3, 0.05, -0.4, 0.2, 0.7])
     src = b.AddSystem(ConstantVectorSource(h))
-    inj = C.add_disturbance_injection(b, panda, src.get_output_port(), "acceleration")
+    inj = add_disturbance_injection(b, panda, src.get_output_port(), "acceleration")
     zero = b.AddSystem(ConstantVectorSource(np.zeros(7)))
     b.Connect(zero.get_output_port(), panda.actuation_input)
     d = b.Build()
@@ -136,7 +138,7 @@ def test_injection_refuses_a_station_that_already_injects():
     panda = add_panda(b, PandaConfig(disturbance="acceleration", collision_geometry=False))
     src = b.AddSystem(ConstantVectorSource(np.zeros(7)))
     with pytest.raises(ConfigError, match="already injects"):
-        C.add_disturbance_injection(b, panda, src.get_output_port())
+        add_disturbance_injection(b, panda, src.get_output_port())
 
 
 @pytest.mark.parametrize("module", ["panda_dnn_ism", "panda_hardware_emulation", "panda_model_mismatch",

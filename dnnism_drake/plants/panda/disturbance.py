@@ -8,6 +8,11 @@ x2_dot = f2(x) + B(x) u + h. With B = M^{-1} this is the generalized force
 fed to the plant's ``applied_generalized_force`` input. On a real robot an unknown term
 would rather be a torque, ``tau_d = h`` ("torque"); both are offered, the default follows
 (5.1) [UNSURE in the spec: the injection point].
+
+Two implementations: the :class:`DisturbanceInjection` LeafSystem (general: any plant,
+gravity on, payload changes through ``set_station_payload``), which the station adds for
+``PandaConfig(disturbance=...)``, and :func:`add_disturbance_injection`, the same τ_d built
+from Drake's C++ blocks for the long Ch. 5 runs (gravity off, fixed payload).
 """
 
 from __future__ import annotations
@@ -68,3 +73,53 @@ class DisturbanceInjection(PandaDynamicsSystem):
         tau = np.zeros(self._nv_full)
         tau[self._v_idx] = tau_p
         output.SetFromVector(tau)
+
+
+def add_disturbance_injection(builder, panda, h_port, mode: str = "acceleration", name: str = "h_injection"):
+    """Feeds h into ``panda.plant``'s applied generalized force, all in C++ blocks.
+
+    ``"acceleration"`` (the form of (5.1)): τ_d = M(q) h, computed by Drake's
+    ``InverseDynamics`` (kInverseDynamics) evaluated at the state [q; 0] with the desired
+    acceleration h: at v = 0 the bias term vanishes and, with gravity off for the Panda, the
+    output is exactly M(q) h (reflected inertia and payload included; tested against
+    :func:`~dnnism_drake.plants.panda.dynamics.mass_matrix`). ``"torque"``: τ_d = h.
+
+    It does what the station's Python :class:`DisturbanceInjection` does for
+    ``PandaConfig(disturbance=...)``, at a fraction of the per-step cost (the 150,000-step
+    §5.5.2 run evaluates it at every plant step); use it with ``PandaConfig(disturbance="none")``.
+    Its limits, which the Python block does not have: gravity off, a plant holding only the
+    Panda, and a payload fixed at the plant's default parameters (``PandaConfig.payload_mass``;
+    ``InverseDynamics`` keeps its own plant context, so :func:`set_station_payload` cannot
+    reach it). Returns the block that consumes h.
+    """
+    from pydrake.systems.controllers import InverseDynamics
+    from pydrake.systems.primitives import MatrixGain, PassThrough
+
+    plant = panda.plant
+    if plant.num_velocities() != panda.nq or plant.num_positions() != panda.nq:
+        raise ConfigError(f"add_disturbance_injection: the plant must hold only the Panda "
+                          f"(nq = {panda.nq}); it has {plant.num_positions()} positions")
+    if panda.disturbance_input is not None:
+        raise ConfigError("add_disturbance_injection: the station already injects a disturbance "
+                          f"(PandaConfig.disturbance={panda.config.disturbance!r}); use 'none'")
+    if mode not in DISTURBANCE_MODES:
+        raise ConfigError(f"add_disturbance_injection: mode={mode!r}; allowed: {DISTURBANCE_MODES}")
+    if mode == "torque":
+        sink = builder.AddNamedSystem(name, PassThrough(panda.nq))
+        builder.Connect(h_port, sink.get_input_port())
+        builder.Connect(sink.get_output_port(), plant.get_applied_generalized_force_input_port())
+        return sink
+    if panda.config.gravity:
+        raise ConfigError("add_disturbance_injection: 'acceleration' needs gravity off for the Panda "
+                          "(InverseDynamics would add -τ_g)")
+    n = panda.nq
+    select_q = np.zeros((2 * n, 2 * n))
+    select_q[:n, :n] = np.eye(n)
+    zero_v = builder.AddNamedSystem(f"{name}_q_only", MatrixGain(select_q))
+    inv = builder.AddNamedSystem(name, InverseDynamics(
+        plant, InverseDynamics.InverseDynamicsMode.kInverseDynamics))
+    builder.Connect(panda.state_output, zero_v.get_input_port())
+    builder.Connect(zero_v.get_output_port(), inv.get_input_port_estimated_state())
+    builder.Connect(h_port, inv.get_input_port_desired_acceleration())
+    builder.Connect(inv.get_output_port_generalized_force(), plant.get_applied_generalized_force_input_port())
+    return inv
