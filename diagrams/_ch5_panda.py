@@ -288,48 +288,28 @@ def add_reference_source(builder, traj: SinusoidalTrajectory, name: str = "refer
 
 
 # ----------------------------------------------------------------------------- metrics
-def _covered(start, stop, duration):
-    """A window [start, stop] (stop None = to the end) is reported only if the run reached it."""
-    end = duration if stop is None else stop
-    return duration + 1e-9 >= end and end > start
-
-
-def _none_if_nan(v):
-    return None if v is None or not np.isfinite(v) else float(v)
-
-
 def window_max_norm(t, y, start, stop=None, *, duration):
-    """max_t ||y(t)|| over [start, stop] (:func:`analysis.metrics.max_norm_in_window`);
-    None if the run (``duration`` s) ends before the window does."""
-    if not _covered(start, stop, duration):
-        return None
-    return _none_if_nan(M.max_norm_in_window(t, y, start, duration if stop is None else stop))
+    """max_t ||y(t)|| over [start, stop] (stop None = to the end); None if the run
+    (``duration`` s) ends before the window does (:func:`analysis.metrics.reported_in_window`)."""
+    return M.reported_in_window(M.max_norm_in_window, t, y, start, stop, t_end=duration)
 
 
 def window_rms_norm(t, y, start, stop=None, *, duration):
     """sqrt(mean ||y||²) over [start, stop]; None if not covered."""
-    if not _covered(start, stop, duration):
-        return None
-    return _none_if_nan(M.rms_norm_in_window(t, y, start, duration if stop is None else stop))
+    return M.reported_in_window(M.rms_norm_in_window, t, y, start, stop, t_end=duration)
 
 
 def window_mean(t, y, start, stop=None, *, duration):
     """Mean of a scalar signal over [start, stop]; None if not covered."""
-    if not _covered(start, stop, duration):
-        return None
-    return _none_if_nan(M.mean_in_window(t, y, start, duration if stop is None else stop))
+    return M.reported_in_window(M.mean_in_window, t, y, start, stop, t_end=duration)
 
 
 def window_max_abs(t, y, start, stop=None, *, duration):
     """max |y_i| over [start, stop]; None if not covered."""
-    if not _covered(start, stop, duration):
-        return None
-    return _none_if_nan(M.max_abs_in_window(t, y, start, duration if stop is None else stop))
+    return M.reported_in_window(M.max_abs_in_window, t, y, start, stop, t_end=duration)
 
 
-def row_norms(a) -> np.ndarray:
-    """Euclidean norm of each row (sample) of a (N, k) array."""
-    return np.sqrt(np.sum(np.square(np.asarray(a, dtype=float)), axis=1))
+row_norms = M.row_norms  # one definition, in analysis.metrics
 
 
 # ----------------------------------------------------------------------------- closed loops

@@ -51,8 +51,21 @@ def clip_window(t0: float, t1: float, t_end: float, t_start: float = 0.0) -> tup
     return max(float(t0), float(t_start)), min(float(t1), float(t_end))
 
 
-def _rows_norm(y: np.ndarray) -> np.ndarray:
+def row_norms(y) -> np.ndarray:
+    """Euclidean norm of each sample (row) of a time-major array; |y| for a 1-D signal."""
+    y = np.asarray(y, dtype=float)
     return np.abs(y) if y.ndim == 1 else np.sqrt(np.sum(y.reshape(y.shape[0], -1) ** 2, axis=1))
+
+
+def reported_in_window(metric, t, y, t0: float, t1: float | None = None, *, t_end: float):
+    """``metric(t, y, t0, t1)`` for a run that ended at ``t_end`` (t1 None = to the end), or
+    None when the run does not cover the window or the value is not finite: the form
+    ``metrics.json`` uses (JSON has no NaN, and a window outside a short run is undefined)."""
+    stop = t_end if t1 is None else t1
+    if not (t_end + 1e-9 >= stop and stop > t0):
+        return None
+    v = metric(t, y, t0, stop)
+    return None if v is None or not np.isfinite(v) else float(v)
 
 
 def max_abs_in_window(t, y, t0: float, t1: float) -> float:
@@ -64,13 +77,13 @@ def max_abs_in_window(t, y, t0: float, t1: float) -> float:
 def max_norm_in_window(t, y, t0: float, t1: float) -> float:
     """max_t ||y(t)|| (Euclidean norm of each sample) over [t0, t1] (NaN if empty)."""
     _, yw = window(t, y, t0, t1)
-    return float(np.max(_rows_norm(yw))) if yw.shape[0] else math.nan
+    return float(np.max(row_norms(yw))) if yw.shape[0] else math.nan
 
 
 def rms_norm_in_window(t, y, t0: float, t1: float) -> float:
     """sqrt(mean_t ||y(t)||²) over the samples in [t0, t1] (NaN if empty)."""
     _, yw = window(t, y, t0, t1)
-    return float(np.sqrt(np.mean(_rows_norm(yw) ** 2))) if yw.shape[0] else math.nan
+    return float(np.sqrt(np.mean(row_norms(yw) ** 2))) if yw.shape[0] else math.nan
 
 
 def mean_in_window(t, y, t0: float, t1: float):
@@ -118,7 +131,7 @@ def settling_time(t, y, target, tol: float) -> float:
     """The first time after which ||y(t) − target|| <= tol for every later sample (NaN if the
     last sample is outside the band)."""
     t, y = as_time_major(t, y)
-    err = _rows_norm(y - np.asarray(target, dtype=float))
+    err = row_norms(y - np.asarray(target, dtype=float))
     outside = np.flatnonzero(err > tol)
     if outside.size == 0:
         return float(t[0]) if t.size else math.nan

@@ -72,3 +72,19 @@ def test_chattering_index_of_a_relay_and_of_a_ramp():
     assert M.switching_rate(t, ramp) == 0.0
     assert M.total_variation(np.stack([ramp, -2 * ramp], axis=1)) == pytest.approx(9.0)
     assert M.chattering_index(t, relay, 0.5, 0.5) != M.chattering_index(t, relay, 0.5, 0.5)  # NaN: one sample
+
+
+def test_reported_in_window_is_none_outside_the_run_and_for_nan():
+    import math
+
+    from dnnism_drake.analysis import metrics as M
+
+    t = np.linspace(0.0, 10.0, 101)
+    y = np.sin(t)
+    assert M.reported_in_window(M.max_abs_in_window, t, y, 2.0, 5.0, t_end=10.0) == \
+        M.max_abs_in_window(t, y, 2.0, 5.0)
+    assert M.reported_in_window(M.max_abs_in_window, t, y, 2.0, 15.0, t_end=10.0) is None
+    assert M.reported_in_window(M.max_abs_in_window, t, y, 8.0, None, t_end=10.0) == \
+        M.max_abs_in_window(t, y, 8.0, 10.0)
+    assert M.reported_in_window(lambda *a: math.nan, t, y, 0.0, 1.0, t_end=10.0) is None
+    np.testing.assert_allclose(M.row_norms(np.array([[3.0, 4.0], [0.0, 0.0]])), [5.0, 0.0])
