@@ -18,6 +18,10 @@ Reported (medians over repetitions, measured interleaved in one process because 
   (``fuse=False``; the implementation before the fused pair), for the before/after ratio;
 * ``explicit``: the same step with the explicit Kronecker Lambda_j (``vjp="explicit"``),
   quoted as a ratio to ``core``;
+* ``reference`` (with ``--against REV``): the same step of the controller at git revision REV
+  (e.g. ``--against HEAD`` for "before my change"), imported from a temporary export of that
+  revision under the package name ``dnnism_drake_ref`` and timed interleaved with ``core`` on
+  the same inputs (its own warm-up replay), so before/after is one run on one machine state;
 * ``leaf``: the full Drake discrete update of :class:`DnnIsmController` (event dispatch,
   state copies, input evaluation), per simulated step of a diagram holding only the
   controller fed the same recorded inputs by C++ trajectory sources (wall time per step,
@@ -125,10 +129,39 @@ def time_leaf(cfg, inputs, state0):
     return (time.perf_counter() - t0) / n * 1e6
 
 
+def import_reference(rev: str):
+    """``dnnism_drake_ref.control.dnn_ism_math`` of git revision ``rev`` (a temporary export)."""
+    import importlib
+    import io
+    import subprocess
+    import sys
+    import tarfile
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    data = subprocess.run(["git", "archive", rev, "dnnism_drake"], cwd=root, check=True, capture_output=True).stdout
+    tmp = Path(tempfile.mkdtemp(prefix="bench_ref_"))
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(tmp, filter="data")
+    (tmp / "dnnism_drake").rename(tmp / "dnnism_drake_ref")
+    for f in (tmp / "dnnism_drake_ref").rglob("*.py"):
+        f.write_text(f.read_text().replace("dnnism_drake", "dnnism_drake_ref"))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("dnnism_drake_ref.control.dnn_ism_math")
+
+
+def reference_core(mod):
+    cfg = mod.panda_sim_config()
+    sup = type(cfg.supervisor)(enabled=False)
+    return mod.DnnIsmCore(dataclasses.replace(cfg, supervisor=sup))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="timed steps per repetition")
     ap.add_argument("--reps", type=int, default=7, help="repetitions (medians of the medians)")
+    ap.add_argument("--against", default=None, help="git revision to time interleaved as 'reference' (before/after)")
     args = ap.parse_args()
     inputs, _, _ = record_inputs(5000 + args.steps)
     warm, timed = inputs[:5000], inputs[5000:]
@@ -146,7 +179,16 @@ def main():
     sep0[: L.block_norms2.start] = state0[: L.block_norms2.start]
     sep0[Ls.initialized.start:Ls.theta.start] = state0[L.initialized.start:L.theta.start]
     leaf_cfg = bench_config()
+    ref_core = ref0 = None
+    if args.against:
+        ref_core = reference_core(import_reference(args.against))
+        ref0 = ref_core.initial_state()
+        for x, xr, xdr, t in warm:
+            ref_core.step(ref0, x, xr, xdr, t)
+        res["reference"] = []
     for _ in range(args.reps):
+        if ref_core is not None:
+            res["reference"].append(time_core(ref_core, timed, ref0)[0])
         res["core"].append(time_core(cores["core"], timed, state0)[0])
         res["separate"].append(time_core(cores["separate"], timed, sep0)[0])
         res["explicit"].append(time_core(cores["explicit"], timed[: max(200, args.steps // 10)], state0)[0])
@@ -163,6 +205,9 @@ def main():
           f"ratio explicit/core = {med['explicit'] / med['core']:.1f}")
     print(f"  LeafSystem update (with Drake)     median {med['leaf']:8.1f} µs   "
           f"Drake overhead = {med['leaf'] - med['core']:.1f} µs")
+    if ref_core is not None:
+        print(f"  reference ({args.against})             median {med['reference']:8.1f} µs   "
+              f"ratio core/reference = {med['core'] / med['reference']:.2f}")
     print(f"  least-disturbed repetition: core {best['core']:.1f} µs, separate {best['separate']:.1f} µs, "
           f"explicit {best['explicit']:.1f} µs, leaf {best['leaf']:.1f} µs")
     print("  per-repetition medians:", {k: [round(v, 1) for v in vs] for k, vs in res.items()})

@@ -30,25 +30,26 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from diagrams import _ch5_panda as C  # noqa: E402
 from dnnism_drake.control.dnn_ism_math import panda_sim_config  # noqa: E402
+from dnnism_drake.loops import SimulationConfig, build_panda_dnn_ism, build_panda_idc, time_loop  # noqa: E402
+from dnnism_drake.plants.panda.references import panda_disturbance, panda_sim_reference  # noqa: E402
 from dnnism_drake.plants.panda.station import PandaConfig  # noqa: E402
 
 RATE_PERIOD = 1e-3
 
 
 def build(kind: str, plant_mode: str):
-    traj = C.panda_sim_reference()
-    dist = C.panda_disturbance()
+    traj = panda_sim_reference()
+    dist = panda_disturbance()
     ts = RATE_PERIOD if plant_mode == "discrete" else 0.0
     pc = PandaConfig(effort_limits=False, collision_geometry=False, time_step=ts)
     if kind == "dnn_ism":
-        loop = C.build_panda_dnn_ism(panda_sim_config(period=RATE_PERIOD), pc, traj, disturbance=dist,
-                                     full_logs=False, log_period=0.1)
+        loop = build_panda_dnn_ism(panda_sim_config(period=RATE_PERIOD), pc, traj, disturbance=dist,
+                                   full_logs=False, log_period=0.1)
     else:
-        loop = C.build_panda_idc(pc, pc, traj, kp=5.0, kd=5.0, period=RATE_PERIOD, disturbance=dist,
-                                 full_logs=False, log_period=0.1)
-    sim = C.SimulationConfig(step=1e-4 if plant_mode == "continuous" else RATE_PERIOD)
+        loop = build_panda_idc(pc, pc, traj, kp=5.0, kd=5.0, period=RATE_PERIOD, disturbance=dist,
+                               full_logs=False, log_period=0.1)
+    sim = SimulationConfig(step=1e-4 if plant_mode == "continuous" else RATE_PERIOD)
     return loop, sim, traj
 
 
@@ -60,7 +61,7 @@ def bench(plant_mode: str, duration: float, reps: int) -> dict:
         order = kinds if r % 2 == 0 else kinds[::-1]
         for k in order:
             loop, sim, traj = build(k, plant_mode)
-            wall, x = C.time_loop(loop, duration, sim)
+            wall, x = time_loop(loop, duration, sim)
             rtf[k].append(duration / wall)
             err[k] = float(np.linalg.norm(x[:7] - traj.value(duration)))
     med = {k: statistics.median(v) for k, v in rtf.items()}

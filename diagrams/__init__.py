@@ -7,11 +7,12 @@ imports nothing heavy).
 """
 
 EXPERIMENTS: dict[str, tuple[str, str]] = {
-    "duffing-smc": ("diagrams.duffing_smc:EXPERIMENT", "§5.5.1 / Fig. 5.4: conventional SMC u = −ρ sign(σ) on the Duffing oscillator, ρ ∈ {0.15, 0.25, 0.5, 0.75}"),
-    "duffing-dnn-ism": ("diagrams.duffing_dnn_ism:EXPERIMENT", "§5.5.1 / Fig. 5.3: two-phase DNN-ISM on the Duffing oscillator, set-point jump at 20 s, 40 s at 1e-4 s"),
-    "panda-dnn-ism": ("diagrams.panda_dnn_ism:EXPERIMENT", "§5.5.2 / Figs. 5.5-5.7: DNN-ISM on the simulated Panda, 15 s at 1e-4 s"),
-    "panda-hardware-emulation": ("diagrams.panda_hardware_emulation:EXPERIMENT", "§5.6 / Figs. 5.8-5.9: real-robot emulation, 800 Hz ZOH, filtered u_r, effort limits, 60 s"),
-    "dnn-timing": ("diagrams.dnn_timing:EXPERIMENT", "§5.4.1 / Fig. 5.2: update time of deep 8x18 vs shallow 1x64 nets, explicit Λ vs backprop"),
-    "panda-model-mismatch": ("diagrams.panda_model_mismatch:EXPERIMENT", "beyond the thesis: Drake IDC with exact / wrong model vs DNN-ISM on a mismatched Panda"),
-    "panda-station": ("diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
+    "duffing-smc": ("dnnism_drake.diagrams.duffing_smc:EXPERIMENT", "§5.5.1 / Fig. 5.4: conventional SMC u = −ρ sign(σ) on the Duffing oscillator, ρ ∈ {0.15, 0.25, 0.5, 0.75}"),
+    "duffing-dnn-ism": ("dnnism_drake.diagrams.duffing_dnn_ism:EXPERIMENT", "§5.5.1 / Fig. 5.3: two-phase DNN-ISM on the Duffing oscillator, set-point jump at 20 s, 40 s at 1e-4 s"),
+    "panda-dnn-ism": ("dnnism_drake.diagrams.panda_dnn_ism:EXPERIMENT", "§5.5.2 / Figs. 5.5-5.7: DNN-ISM on the simulated Panda, 15 s at 1e-4 s"),
+    "panda-hardware-emulation": ("dnnism_drake.diagrams.panda_hardware_emulation:EXPERIMENT", "§5.6 / Figs. 5.8-5.9: real-robot emulation, 800 Hz ZOH, filtered u_r, effort limits, 60 s"),
+    "dnn-timing": ("dnnism_drake.diagrams.dnn_timing:EXPERIMENT", "§5.4.1 / Fig. 5.2: update time of deep 8x18 vs shallow 1x64 nets, explicit Λ vs backprop"),
+    "panda-model-mismatch": ("dnnism_drake.diagrams.panda_model_mismatch:EXPERIMENT", "beyond the thesis: Drake IDC with exact / wrong model, model-based ISM (S0) with the wrong model, DNN-ISM, on a mismatched Panda"),
+    "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
+    "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from dnnism_drake.control.dnn_ism_math import DnnIsmConfig
+from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, duffing_config
 from dnnism_drake.errors import ConfigError, SimulationError, as_vector, check_positive
 from dnnism_drake.experiments import Experiment, advance_with_progress
 from dnnism_drake.plants.duffing import DuffingConfig
@@ -47,7 +47,7 @@ class DuffingDnnIsmConfig:
         h_amplitude, h_frequency, h_phase: h(t) = A sin(w t + phi) (0.1, 1 rad/s, 0).
         plant: the Duffing parameters; eta_d = 1 [UNSURE]; x(0) = [0, 0] [NOT REPORTED,
             pinned for A1 by review-ch5].
-        controller: the DNN-ISM controller (its defaults ARE §5.5.1: 2 x 16 tanh,
+        controller: the DNN-ISM controller; default :func:`duffing_config` (§5.5.1: 2 x 16 tanh,
             Gamma 10 / 5, (5.71) with eps_den = 1e-4, rho = 0.11 + 0.01|u_n|, varsigma = 1e-3,
             T_arm = T_dwell = 1 s, a1 = a2 = 0.1, gamma_hi = 1, caps 20x, seed 0).
         integrator: Drake integration scheme of the plant (runge_kutta2, as duffing-smc).
@@ -65,7 +65,7 @@ class DuffingDnnIsmConfig:
     h_frequency: float = 1.0
     h_phase: float = 0.0
     plant: DuffingConfig = dataclasses.field(default_factory=DuffingConfig)
-    controller: DnnIsmConfig = dataclasses.field(default_factory=DnnIsmConfig)
+    controller: DnnIsmConfig = dataclasses.field(default_factory=duffing_config)
     integrator: str = "runge_kutta2"
     max_step: float = 1e-4
     fixed_step: bool = True
@@ -197,7 +197,9 @@ def simulate(config: DuffingDnnIsmConfig, *, progress: bool = False) -> DnnIsmRu
 
     sig = split_selected_signals(s, ctrl, FULL_RATE)
     tl, sl = data("slow")
-    tl, sl = tl[1:] - Ts * config.save_every + Ts, sl[1:]   # the sample of t - Ts
+    from dnnism_drake.loops import sample_times
+
+    tl, sl = sample_times(tl[1:], Ts), sl[1:]   # a publish at t reads the sample of t - Ts
     slow = {name: sl[:, getattr(L, name)] for name in L.SIGNALS}
     slow["weight_norms"] = ctrl.core.weight_norms(sl) if sl.size else np.zeros((0, 2))
     x_ref = np.array([piecewise_constant_value(config.reference_times, config.reference_values, tk) for tk in t]) \

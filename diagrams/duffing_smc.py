@@ -344,12 +344,13 @@ def simulate_dnn_ism(config: DuffingSmcConfig, controller=None, *, progress: boo
     Args:
         config: the duffing-smc config (its ``period`` is the controller's Ts).
         controller: a :class:`~dnnism_drake.control.dnn_ism_math.DnnIsmConfig`; default the
-            §5.5.1 controller (the dataclass defaults) with ``period = config.period``.
+            §5.5.1 controller (:func:`~dnnism_drake.control.dnn_ism_math.duffing_config`) with
+            ``period = config.period``.
     """
     from dnnism_drake.control.dnn_ism import DnnIsmController
-    from dnnism_drake.control.dnn_ism_math import DnnIsmConfig
+    from dnnism_drake.control.dnn_ism_math import duffing_config
 
-    cfg = controller if controller is not None else dataclasses.replace(DnnIsmConfig(), period=config.period)
+    cfg = controller if controller is not None else duffing_config(period=config.period)
 
     def make(builder):
         return builder.AddNamedSystem("dnn_ism", DnnIsmController(cfg, name="dnn_ism"))

@@ -28,7 +28,7 @@ suffix ``_unfiltered``.
 
 Notes:
     * [UNSURE] b1 = π/2, b2 = −π/4, q4* offset −3π/4, q5* frequency 3π rad/s
-      (:class:`~diagrams._ch5_panda.PandaHardwareReferenceConfig`). With 3π, q̈5* peaks at
+      (:class:`~dnnism_drake.plants.panda.references.PandaHardwareReferenceConfig`). With 3π, q̈5* peaks at
       17.8 rad/s², above joint 5's 15 rad/s² limit (not enforced by the model).
     * Expected (spec-ch5 §5.5, P5): ||σ|| ~ Ts ρ λ(C2 B) > ς at 800 Hz, so phase 2 may never
       start; it is reported, not required.
@@ -41,40 +41,35 @@ import time
 
 import numpy as np
 
-from diagrams import _ch5_panda as C
-from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_sim_config
-from dnnism_drake.control.estimator_math import NetworkConfig
-from dnnism_drake.control.gains_math import GainConfig, SupervisorConfig
-from dnnism_drake.control.nominal_math import FeedbackLinearizingNominalConfig
-from dnnism_drake.control.switching_math import SwitchingConfig
+from dnnism_drake.analysis.metrics import (
+    row_norms, window_max_abs, window_max_norm, window_mean, window_rms_norm
+)
+from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_hardware_config
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Experiment
+from dnnism_drake.loops import (
+    LoopRun, SimulationConfig, build_panda_dnn_ism, diverged, save_loop_replay, save_run,
+    simulate_loop
+)
+from dnnism_drake.plants.panda.references import PandaDisturbanceConfig, PandaHardwareReferenceConfig
 from dnnism_drake.plants.panda.station import PandaConfig
 
 HW_PERIOD = 1.0 / 800.0
 
 
 def hardware_controller_config(**overrides) -> DnnIsmConfig:
-    """The §5.6 controller (spec-ch5 §3.4): 800 Hz, Φ̂ 2 x 16, Ψ̂ 5 x 16, Kp = Kd = I,
-    ρ = 1.5 + 0.75 ||u_n||, filtered u_r with μ = 0.01 s."""
-    cfg = panda_sim_config(
-        period=HW_PERIOD,
-        phi=NetworkConfig(hidden=[16, 16], learning_rate=50.0),
-        psi=NetworkConfig(hidden=[16, 16, 16, 16, 16], learning_rate=250.0),
-        nominal=FeedbackLinearizingNominalConfig(kp=1.0, kd=1.0),
-        gain=GainConfig(rho1=1.5, rho2=0.75, gamma_hi=5.0),
-        switching=SwitchingConfig(law="unit_vector", filtered=True, mu=0.01),
-        supervisor=SupervisorConfig(t_arm=0.5, t_dwell=0.5),
-    )
-    return dataclasses.replace(cfg, **overrides)
+    """The §5.6 controller: the library preset
+    :func:`~dnnism_drake.control.dnn_ism_math.panda_hardware_config` (800 Hz, Φ̂ 2 x 16, Ψ̂ 5 x 16,
+    Kp = Kd = I, ρ = 1.5 + 0.75 ||u_n||, filtered u_r with μ = 0.01 s)."""
+    return panda_hardware_config(**overrides)
 
 
 def _panda_default() -> PandaConfig:
     return PandaConfig(effort_limits=True, collision_geometry=False)
 
 
-def _sim_default() -> C.SimulationConfig:
-    return C.SimulationConfig(step=HW_PERIOD / 10.0)
+def _sim_default() -> SimulationConfig:
+    return SimulationConfig(step=HW_PERIOD / 10.0)
 
 
 @dataclasses.dataclass
@@ -99,9 +94,9 @@ class PandaHardwareEmulationConfig:
     duration: float = 60.0
     controller: DnnIsmConfig = dataclasses.field(default_factory=hardware_controller_config)
     panda: PandaConfig = dataclasses.field(default_factory=_panda_default)
-    reference: C.PandaHardwareReferenceConfig = dataclasses.field(default_factory=C.PandaHardwareReferenceConfig)
-    disturbance: C.PandaDisturbanceConfig = dataclasses.field(default_factory=C.PandaDisturbanceConfig)
-    simulation: C.SimulationConfig = dataclasses.field(default_factory=_sim_default)
+    reference: PandaHardwareReferenceConfig = dataclasses.field(default_factory=PandaHardwareReferenceConfig)
+    disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)
+    simulation: SimulationConfig = dataclasses.field(default_factory=_sim_default)
     compare_unfiltered: bool = True
     replay: bool = True
 
@@ -113,27 +108,27 @@ class PandaHardwareEmulationConfig:
             raise ConfigError(f"{w}.panda.locked_joints={self.panda.locked_joints!r}: needs all 7 joints")
 
 
-def run_metrics(run: C.LoopRun, duration: float, sim: C.SimulationConfig, period: float) -> dict:
+def run_metrics(run: LoopRun, duration: float, sim: SimulationConfig, period: float) -> dict:
     tc = run.tc
     sig = run.sig["sigma"]
     u = run.sig["u"]
     t1v = float(run.sig["t1"][-1, 0]) if tc.size else -1.0
     du = np.abs(np.diff(u, axis=0)) / period if u.shape[0] > 1 else np.zeros((0, 7))
     m = {
-        "rms_norm_sigma_40_60": C.window_rms_norm(tc, sig, 40.0, 60.0, duration=duration),
-        "max_norm_sigma_40_60": C.window_max_norm(tc, sig, 40.0, 60.0, duration=duration),
-        "max_norm_q_err_40_60": C.window_max_norm(run.t, run.x[:, :7] - run.q_ref, 40.0, 60.0, duration=duration),
-        "rms_norm_q_err_40_60": C.window_rms_norm(run.t, run.x[:, :7] - run.q_ref, 40.0, 60.0, duration=duration),
-        "max_norm_q_err_10_15": C.window_max_norm(run.t, run.x[:, :7] - run.q_ref, 10.0, 15.0, duration=duration),
+        "rms_norm_sigma_40_60": window_rms_norm(tc, sig, 40.0, 60.0, duration=duration),
+        "max_norm_sigma_40_60": window_max_norm(tc, sig, 40.0, 60.0, duration=duration),
+        "max_norm_q_err_40_60": window_max_norm(run.t, run.x[:, :7] - run.q_ref, 40.0, 60.0, duration=duration),
+        "rms_norm_q_err_40_60": window_rms_norm(run.t, run.x[:, :7] - run.q_ref, 40.0, 60.0, duration=duration),
+        "max_norm_q_err_10_15": window_max_norm(run.t, run.x[:, :7] - run.q_ref, 10.0, 15.0, duration=duration),
         "max_abs_tau": float(np.max(np.abs(u))) if u.size else None,
         "max_abs_tau_applied": (float(np.max(np.abs(run.tau_applied))) if run.tau_applied is not None
                                 and run.tau_applied.size else None),
         "max_abs_du_dt": float(np.max(du)) if du.size else None,
-        "max_abs_du_dt_40_60": C.window_max_abs(tc[1:], du, 40.0, 60.0, duration=duration) if du.size else None,
+        "max_abs_du_dt_40_60": window_max_abs(tc[1:], du, 40.0, 60.0, duration=duration) if du.size else None,
         "phase2_reached": bool(t1v >= 0),
         "t1": t1v if t1v >= 0 else None,
-        "diverged": C.diverged(run, duration, sim),
-        "mean_rho_40_60": C.window_mean(tc, run.sig["rho"][:, 0], 40.0, 60.0, duration=duration),
+        "diverged": diverged(run, duration, sim),
+        "mean_rho_40_60": window_mean(tc, run.sig["rho"][:, 0], 40.0, 60.0, duration=duration),
         "failure": run.failure,
         "t_end": run.t_end,
         "wall_time_s": run.wall_time_s,
@@ -157,7 +152,7 @@ def _plots(results, cfg, runs):
     ax[1].set_ylim(-3e-2, 3e-2)
     label_axes(ax[1], "σ", "-")
     for name, rr in runs.items():
-        ax[2].semilogy(rr.t_log, np.maximum(C.row_norms(rr.log["sigma"]), 1e-9), label=f"||σ|| {name}")
+        ax[2].semilogy(rr.t_log, np.maximum(row_norms(rr.log["sigma"]), 1e-9), label=f"||σ|| {name}")
     reference_line(ax[2], 1e-3, label="ς = 1e-3")
     label_axes(ax[2], "||σ||", "-", xlabel=True)
     results.save_figure(finish(fig, ax[2:]), "fig5_8_tracking")
@@ -180,15 +175,15 @@ def run(config: PandaHardwareEmulationConfig, results, progress: bool = True) ->
     runs, per = {}, {}
     for name, ctrl_cfg in variants:
         record = config.replay and name == "filtered"
-        loop = C.build_panda_dnn_ism(ctrl_cfg, config.panda, traj, disturbance=dist,
-                                     injection=config.disturbance.injection, log_period=sim.log_period,
-                                     log_applied=True, replay_period=sim.replay_period if record else None)
-        rr = C.simulate_loop(loop, config.duration, sim, progress=progress, desc=f"hardware-emulation {name}")
+        loop = build_panda_dnn_ism(ctrl_cfg, config.panda, traj, disturbance=dist,
+                                   injection=config.disturbance.injection, log_period=sim.log_period,
+                                   log_applied=True, replay_period=sim.replay_period if record else None)
+        rr = simulate_loop(loop, config.duration, sim, progress=progress, desc=f"hardware-emulation {name}")
         if record:
-            C.save_loop_replay(loop, results.path("replay.html"))
+            save_loop_replay(loop, results.path("replay.html"))
         runs[name] = rr
         per[name] = run_metrics(rr, config.duration, sim, float(ctrl_cfg.period))
-        C.save_run(results, name, rr, traj)
+        save_run(results, name, rr, traj)
     metrics = dict(per["filtered"])
     if "unfiltered" in per:
         for k, v in per["unfiltered"].items():

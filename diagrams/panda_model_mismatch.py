@@ -1,7 +1,7 @@
 """``panda-model-mismatch``: model-based computed torque vs model-free DNN-ISM (beyond the thesis).
 
 The question the dissertation motivates but does not test: what does DNN-ISM buy over a
-model-based controller when the model is wrong? Three closed loops track q*(t) of §5.5.2
+model-based controller when the model is wrong? Four closed loops track q*(t) of §5.5.2
 under h(t) of §5.5.2 (acceleration level, as in ``panda-dnn-ism``):
 
 * (a) ``idc_exact``: Drake's C++ ``InverseDynamicsController`` (computed torque,
@@ -9,8 +9,19 @@ under h(t) of §5.5.2 (acceleration level, as in ``panda-dnn-ism``):
 * (b) ``idc_mismatch``: the same controller, still with the nominal internal model, on a
   plant that carries a 2 kg payload at the flange and link masses 30 % off (every link mass
   x 1.3) — the controller does not know either;
+* (s0) ``s0_mismatch``: the model-based ISM (the oracle structure S0: the same
+  ``DnnIsmController`` with ``model="oracle"``, the same sliding variable, switching law, gain
+  ρ = ρ1 + ρ2 ||u_n||, its (5.60) adaptation and the supervisor) fed the WRONG model: its f2,
+  B come from an :class:`~dnnism_drake.plants.panda.dynamics.OracleDynamics` on the nominal
+  plant (``build_panda_dnn_ism(..., oracle_model=nominal)``), on the mismatched plant. It
+  has the DNN-ISM's disturbance rejection and lacks only the learning;
 * (c) ``dnn_ism_mismatch``: the §5.5.2 DNN-ISM controller on the mismatched plant; it uses no
   model at all (its networks start from random weights at t0).
+
+(a) vs (b) is what the wrong model costs a computed-torque controller; (b) vs (s0) is what
+the integral sliding mode buys with the same wrong model (disturbance and mismatch
+rejection); (s0) vs (c) is what the learning buys over a fixed wrong model. The IDC has no
+disturbance rejection at all, so (a) and (b) are far behind both ISMs whatever the model.
 
 Both controllers sample at Ts = 1e-4 s (the IDC through a ``ZeroOrderHold``) and use the
 same nominal error dynamics ë + Kd ė + Kp e = 0 with Kp = Kd = 5 (the DNN-ISM's (5.73)), so
@@ -18,10 +29,15 @@ the difference is model knowledge and disturbance rejection only. The IDC has no
 action by default (Ki = 0); a stiffer IDC (Kp = 100, Kd = 20) is reported beside.
 
 metrics.json: ``rms_q_err_idc_exact``, ``rms_q_err_idc_mismatch``,
-``rms_q_err_dnn_ism_mismatch`` = RMS of ||q − q*|| [rad] over [``rms_window_start``, end]
-(the DNN-ISM's learning transient and the nominal poles' decay from the start at rest are
-excluded, as A3 does from 5 s), the same over the whole run (``*_full``), the maxima, the
-stiff-IDC figures and the ratios.
+``rms_q_err_s0_mismatch``, ``rms_q_err_dnn_ism_mismatch`` = RMS of ||q − q*|| [rad] over
+[``rms_window_start``, end] (the DNN-ISM's learning transient and the nominal poles' decay
+from the start at rest are excluded, as A3 does from 5 s), the same over the whole run
+(``*_full``), the maxima, the stiff-IDC figures and the ratios
+(``ratio_idc_mismatch_over_exact``, ``ratio_s0_mismatch_over_idc_mismatch``,
+``ratio_dnn_ism_mismatch_over_s0_mismatch``, ``ratio_dnn_ism_mismatch_over_idc_mismatch``).
+For the two ISMs, the error of the model each one uses against the truth of the simulated
+plant over the same window (:mod:`dnnism_drake.analysis.learning`): ``rms_model_err_*``
+(RMS ||r*||, r* = B̂(u_n − u*)), ``rel_err_f_*`` and ``rel_err_B_*``.
 
 Replays (self-contained Meshcat HTML, open offline in a browser; 25 frames/s,
 ``simulation.replay_period``): ``replay.html`` of the main run (c), and
@@ -35,11 +51,17 @@ import time
 
 import numpy as np
 
-from diagrams import _ch5_panda as C
+from dnnism_drake.analysis.metrics import window_max_norm, window_rms_norm
 from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_sim_config
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Experiment
+from dnnism_drake.loops import (
+    LoopRun, SimulationConfig, build_panda_dnn_ism, build_panda_idc, diverged, save_loop_replay,
+    simulate_loop
+)
+from dnnism_drake.plants.panda.references import PandaDisturbanceConfig, PandaSimReferenceConfig
 from dnnism_drake.plants.panda.station import PandaConfig
+from dnnism_drake.plants.panda.truth import learning_series_of_run
 
 
 #: The recorded runs and their replay files (``replay.html`` is the main run).
@@ -64,12 +86,14 @@ class PandaModelMismatchConfig:
         payload_com: its CoM in the flange frame [m] (the flange origin: "at the flange").
         mass_scale: the factor on every link mass of the mismatched plant (1.3 = 30 % off;
             CoM and barycentric inertia unchanged).
-        controller: the DNN-ISM of run (c) (:func:`panda_sim_config`, §5.5.2).
+        controller: the DNN-ISM of run (c) (:func:`panda_sim_config`, §5.5.2); run (s0) is
+            the same config with ``model="oracle"`` (fed the nominal model).
         reference, disturbance: as in ``panda-dnn-ism``.
         kp, kd, ki: IDC gains (5, 5, 0: the DNN-ISM nominal loop's Kp = Kd = 5 of (5.73),
             no integral action, as the nominal law has none).
-        stiff_variant: also run the IDC with (stiff_kp, stiff_kd) = (100, 20), a typical
-            computed-torque tuning (landscape §3.0), on both plants.
+        stiff_variant: also run the IDC with the stiff gains on both plants.
+        stiff_kp, stiff_kd: the stiff IDC's gains (100, 20: a typical computed-torque
+            tuning, landscape §3.0).
         rms_window_start: start of the RMS window [s] (5: A3's tracking window).
         simulation: integrator and logging (fixed-step semi-implicit Euler at Ts).
         replay: write ``replay.html`` (the main run, DNN-ISM on the wrong plant) and
@@ -83,8 +107,8 @@ class PandaModelMismatchConfig:
     payload_com: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     mass_scale: float = 1.3
     controller: DnnIsmConfig = dataclasses.field(default_factory=panda_sim_config)
-    reference: C.PandaSimReferenceConfig = dataclasses.field(default_factory=C.PandaSimReferenceConfig)
-    disturbance: C.PandaDisturbanceConfig = dataclasses.field(default_factory=C.PandaDisturbanceConfig)
+    reference: PandaSimReferenceConfig = dataclasses.field(default_factory=PandaSimReferenceConfig)
+    disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)
     kp: float = 5.0
     kd: float = 5.0
     ki: float = 0.0
@@ -92,7 +116,7 @@ class PandaModelMismatchConfig:
     stiff_kp: float = 100.0
     stiff_kd: float = 20.0
     rms_window_start: float = 5.0
-    simulation: C.SimulationConfig = dataclasses.field(default_factory=C.SimulationConfig)
+    simulation: SimulationConfig = dataclasses.field(default_factory=SimulationConfig)
     replay: bool = True
 
     def validate(self) -> None:
@@ -112,22 +136,47 @@ class PandaModelMismatchConfig:
             raise ConfigError(f"{w}: the experiment needs the full 7-joint Panda")
 
     def mismatched(self) -> PandaConfig:
-        """The simulated plant of runs (b) and (c)."""
+        """The simulated plant of runs (b), (s0) and (c)."""
         return dataclasses.replace(self.nominal, payload_mass=float(self.payload_mass),
                                    payload_com=list(self.payload_com),
                                    mass_scale=[float(s) * self.mass_scale for s in self.nominal.mass_scale])
 
 
-def _errs(run: C.LoopRun, start: float, duration: float) -> dict:
+def _errs(run: LoopRun, start: float, duration: float) -> dict:
     e = run.x[:, :7] - run.q_ref
     return {
-        "rms": C.window_rms_norm(run.t, e, start, duration=duration) if start < duration else None,
-        "rms_full": C.window_rms_norm(run.t, e, 0.0, duration=duration),
-        "max": C.window_max_norm(run.t, e, start, duration=duration) if start < duration else None,
+        "rms": window_rms_norm(run.t, e, start, duration=duration) if start < duration else None,
+        "rms_full": window_rms_norm(run.t, e, 0.0, duration=duration),
+        "max": window_max_norm(run.t, e, start, duration=duration) if start < duration else None,
         "max_abs_tau": float(np.max(np.abs(run.sig["u"]))) if run.sig["u"].size else None,
         "failure": run.failure,
         "wall_time_s": run.wall_time_s,
     }
+
+
+#: The four runs of the comparison, in the order of the plot and the README.
+MAIN_RUNS = ("idc_exact", "idc_mismatch", "s0_mismatch", "dnn_ism_mismatch")
+
+
+def s0_controller(cfg: DnnIsmConfig) -> DnnIsmConfig:
+    """The model-based ISM S0: the same controller with the true-model inputs instead of the
+    networks (``model="oracle"``); everything else (σ, switching law, gains, supervisor) is
+    unchanged."""
+    return dataclasses.replace(cfg, model="oracle")
+
+
+def _ratio(num, den):
+    return None if (num is None or not den) else float(num) / float(den)
+
+
+def _model_errors(series, start: float, t_end: float, duration: float) -> dict:
+    """RMS ||r*||, rel_err_f, rel_err_B over [start, duration] (None if not covered)."""
+    keys = ("rms_model_err", "rel_err_f", "rel_err_B")
+    if series is None or not (start < duration and t_end + 1e-9 >= duration):
+        return dict.fromkeys(keys)
+    e = series.errors(start, duration)
+    return {k: (float(v) if np.isfinite(v) else None)
+            for k, v in zip(keys, (e.rms_model_err, e.rel_err_f, e.rel_err_B))}
 
 
 def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dict:
@@ -138,6 +187,7 @@ def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dic
     nominal, wrong = config.nominal, config.mismatched()
     plan = [("idc_exact", "idc", nominal, config.kp, config.kd),
             ("idc_mismatch", "idc", wrong, config.kp, config.kd),
+            ("s0_mismatch", "s0", wrong, None, None),
             ("dnn_ism_mismatch", "dnn", wrong, None, None)]
     if config.stiff_variant:
         plan += [("idc_exact_stiff", "idc", nominal, config.stiff_kp, config.stiff_kd),
@@ -147,25 +197,35 @@ def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dic
         replay_file = REPLAY_FILES.get(name) if config.replay else None
         rp = sim.replay_period if replay_file else None
         if kind == "idc":
-            loop = C.build_panda_idc(nominal, plant_cfg, traj, kp=kp, kd=kd, ki=config.ki, period=Ts,
-                                     disturbance=dist, injection=config.disturbance.injection,
-                                     log_period=sim.log_period, replay_period=rp)
-        else:
-            loop = C.build_panda_dnn_ism(config.controller, plant_cfg, traj, disturbance=dist,
-                                         injection=config.disturbance.injection, log_period=sim.log_period,
-                                         replay_period=rp)
-        rr = C.simulate_loop(loop, T, sim, progress=progress, desc=f"model-mismatch {name}")
+            loop = build_panda_idc(nominal, plant_cfg, traj, kp=kp, kd=kd, ki=config.ki, period=Ts,
+                                   disturbance=dist, injection=config.disturbance.injection,
+                                   log_period=sim.log_period, replay_period=rp)
+        else:   # the DNN-ISM, or S0 = the same controller fed the nominal (wrong) model
+            ctrl = config.controller if kind == "dnn" else s0_controller(config.controller)
+            loop = build_panda_dnn_ism(ctrl, plant_cfg, traj, disturbance=dist,
+                                       injection=config.disturbance.injection, log_period=sim.log_period,
+                                       replay_period=rp, oracle_model=nominal if kind == "s0" else None)
+        rr = simulate_loop(loop, T, sim, progress=progress, desc=f"model-mismatch {name}")
         if replay_file:
-            C.save_loop_replay(loop, results.path(replay_file))
+            save_loop_replay(loop, results.path(replay_file))
         runs[name] = rr
         per[name] = _errs(rr, config.rms_window_start, T)
-        per[name]["diverged"] = C.diverged(rr, T, sim)
+        per[name]["diverged"] = diverged(rr, T, sim)
+        if kind != "idc":   # the model each ISM uses against the truth of the simulated plant
+            try:
+                series = learning_series_of_run(loop, rr)
+            except (RuntimeError, ValueError) as err:   # e.g. non-finite states of a diverged run
+                series, per[name]["learning_failure"] = None, f"{type(err).__name__}: {err}"
+            per[name].update(_model_errors(series, config.rms_window_start, rr.t_end, T))
         q_ref, _, _ = traj.evaluate(rr.t_x_log)
         results.save_timeseries(name, t_x=rr.t_x_log, x=rr.x_log, q_ref=q_ref, t=rr.tc[::10],
                                 u=rr.sig["u"][::10])
     metrics = {}
-    for name in ("idc_exact", "idc_mismatch", "dnn_ism_mismatch"):
+    for name in MAIN_RUNS:
         metrics[f"rms_q_err_{name}"] = per[name]["rms"]
+    for name in ("s0_mismatch", "dnn_ism_mismatch"):
+        for k in ("rms_model_err", "rel_err_f", "rel_err_B"):
+            metrics[f"{k}_{name}"] = per[name][k]
     for name, p in per.items():
         metrics[f"rms_q_err_{name}_full"] = p["rms_full"]
         metrics[f"max_q_err_{name}"] = p["max"]
@@ -176,9 +236,11 @@ def run(config: PandaModelMismatchConfig, results, progress: bool = True) -> dic
     if config.stiff_variant:
         for name in ("idc_exact_stiff", "idc_mismatch_stiff"):
             metrics[f"rms_q_err_{name}"] = per[name]["rms"]
-    a, b, c = (metrics[f"rms_q_err_{k}"] for k in ("idc_exact", "idc_mismatch", "dnn_ism_mismatch"))
-    metrics["ratio_idc_mismatch_over_exact"] = (b / a) if (a and b is not None) else None
-    metrics["ratio_dnn_ism_mismatch_over_idc_mismatch"] = (c / b) if (b and c is not None) else None
+    a, b, s0, c = (metrics[f"rms_q_err_{k}"] for k in MAIN_RUNS)
+    metrics["ratio_idc_mismatch_over_exact"] = _ratio(b, a)
+    metrics["ratio_s0_mismatch_over_idc_mismatch"] = _ratio(s0, b)
+    metrics["ratio_dnn_ism_mismatch_over_s0_mismatch"] = _ratio(c, s0)
+    metrics["ratio_dnn_ism_mismatch_over_idc_mismatch"] = _ratio(c, b)
     metrics["wall_time_s_per_run"] = {k: p["wall_time_s"] for k, p in per.items()}
     try:
         _plot(results, runs, config)
@@ -192,7 +254,8 @@ def _plot(results, runs, config):
     from dnnism_drake.analysis.plots import figure_grid, finish, label_axes, shade_window
 
     labels = {"idc_exact": "IDC, exact model", "idc_mismatch": "IDC, wrong model",
-              "dnn_ism_mismatch": "DNN-ISM (no model), wrong plant",
+              "s0_mismatch": "ISM S0, wrong model",
+              "dnn_ism_mismatch": "DNN-ISM, no model",
               "idc_exact_stiff": "IDC stiff, exact", "idc_mismatch_stiff": "IDC stiff, wrong model"}
     title = f"Model mismatch: {config.payload_mass:g} kg payload, link masses x{config.mass_scale:g}"
     fig, ax = figure_grid(2, 1, sharex=False, row_height=2.4, title=title)
@@ -206,7 +269,7 @@ def _plot(results, runs, config):
     vals = []
     for k in names:
         e = runs[k].x[:, :7] - runs[k].q_ref
-        v = C.window_rms_norm(runs[k].t, e, config.rms_window_start, duration=config.duration)
+        v = window_rms_norm(runs[k].t, e, config.rms_window_start, duration=config.duration)
         vals.append(np.nan if v is None else v)
     ax[1].bar(range(len(names)), vals, color=[f"C{i}" for i in range(len(names))])
     ax[1].set_yscale("log")
@@ -218,7 +281,8 @@ def _plot(results, runs, config):
 
 EXPERIMENT = Experiment(
     name="panda-model-mismatch",
-    summary="beyond the thesis: Drake IDC with exact / wrong model vs DNN-ISM on a mismatched Panda",
+    summary=("beyond the thesis: Drake IDC with exact / wrong model, model-based ISM (S0) with the wrong "
+             "model, DNN-ISM, on a mismatched Panda"),
     config_type=PandaModelMismatchConfig,
     run=run,
 )

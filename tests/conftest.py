@@ -1,11 +1,11 @@
-"""Shared test set-up: a non-interactive matplotlib backend, the repository root on sys.path."""
+"""Shared test set-up: a non-interactive matplotlib backend.
+
+The package under test is the installed one (``pip install -e '.[test]'``): the experiment
+modules of the folder diagrams/ import as ``dnnism_drake.diagrams`` (pyproject.toml
+``package-dir``), so the repository root is deliberately NOT put on sys.path (a stale
+top-level ``import diagrams`` must fail here as it does for users).
+"""
 
 import os
-import sys
-from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-if str(REPO_ROOT) not in sys.path:  # `diagrams` is a top-level package of the repository
-    sys.path.insert(0, str(REPO_ROOT))

@@ -181,3 +181,28 @@ def switching_rate(t, u, t0: float | None = None, t1: float | None = None) -> fl
     s = np.sign(uw.reshape(uw.shape[0], -1))
     flips = np.sum((s[1:] * s[:-1]) < 0)
     return float(flips) / float(tw[-1] - tw[0])
+
+
+# ----------------------------------------------------------------------------- metrics.json windows
+# The form of a figure in ``metrics.json``: the window [start, stop] (stop None = to the end
+# of the run) of a run of ``duration`` s, or None when the run does not reach the window's
+# end (a shortened run) -- see :func:`reported_in_window`. An open window ("after 2 s") is
+# reported once the run passes its start.
+def window_max_norm(t, y, start: float, stop: float | None = None, *, duration: float):
+    """max_t ||y(t)|| over [start, stop]; None if the run (``duration`` s) does not cover it."""
+    return reported_in_window(max_norm_in_window, t, y, start, stop, t_end=duration)
+
+
+def window_rms_norm(t, y, start: float, stop: float | None = None, *, duration: float):
+    """sqrt(mean_t ||y(t)||²) over [start, stop]; None if not covered."""
+    return reported_in_window(rms_norm_in_window, t, y, start, stop, t_end=duration)
+
+
+def window_mean(t, y, start: float, stop: float | None = None, *, duration: float):
+    """Mean of a scalar signal over [start, stop]; None if not covered."""
+    return reported_in_window(mean_in_window, t, y, start, stop, t_end=duration)
+
+
+def window_max_abs(t, y, start: float, stop: float | None = None, *, duration: float):
+    """max |y_i(t)| over [start, stop]; None if not covered."""
+    return reported_in_window(max_abs_in_window, t, y, start, stop, t_end=duration)

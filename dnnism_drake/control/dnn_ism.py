@@ -58,6 +58,9 @@ class DnnIsmController(LeafSystem):
         - xdot_ref
         - f_true (oracle mode)
         - B_true (oracle mode)
+        - u_n (external nominal)
+        - B_known (model known_B, port)
+        - mode (sliding.reset_on_mode)
         output_ports:
         - u
         - sigma
@@ -77,6 +80,8 @@ class DnnIsmController(LeafSystem):
         - block_norms2
         - weight_norms
         - signals
+        - f_hat_now
+        - B_hat_now
 
     State: three discrete groups (0: u; 1: the logged signals; 2: w-initialised flag,
     supervisor timers, t0 and the weights of both networks, flat column-major theta as in
@@ -85,9 +90,27 @@ class DnnIsmController(LeafSystem):
     :mod:`~dnnism_drake.control.dnn_ism_math`): a single system, so nothing is delayed by a
     sample (spec-ch5 §5.3). No output has direct feedthrough.
 
+    Plug-in points (config choices and ports, all YAML-loadable):
+
+    * ``nominal: !ExternalNominalConfig {}``: u_n,k is read from the ``u_n`` input at t_k.
+      ``f_hat_now`` / ``B_hat_now`` give Phi_hat(x(t)), B_hat(x(t)) with the current weights
+      (direct feedthrough from ``x`` only, never from ``u_n``): at a sample time t_k they are
+      exactly the f_hat_k, B_hat_k of that sample's update, so a nominal block (MPC, QP,
+      human reference) evaluated at t_k sees the model the controller uses. (The ``f_hat`` /
+      ``B_hat`` outputs are the values logged by the last update, i.e. of t_{k-1} at t_k.)
+    * ``error``: linear sigma, or the BLF error of scheme C (6.53)-(6.55).
+    * ``sliding.reset_on_mode`` (input ``mode``) and ``sliding.reset_on_reference_jump``:
+      anchored sigma re-set to 0 (spec-ch6 §2.6/§3.5, spec-ch10 §2.7).
+    * ``switching.sign`` and ``gain.law``: (5.60), (7.14a), leaky (9.22), constant.
+    * ``model="known_B"``: B(x) (or M(q), ``known_B_form="M"``) from the ``B_known`` port or
+      the ``known_B`` callable, only the drift learned; ``drift_output="torque"`` for the
+      torque-level drift network of Ch. 9 (f2_hat = M^-1 Phi_hat, cotangent M^-T C2^T sigma).
+
     Args:
-        config: the controller configuration (validated; ConfigError names the field).
+        config: the controller configuration (validated; ConfigError names the field). There
+            is no default: use a preset (``duffing_config()``, ``panda_sim_config()``).
         known_f1: f1(x) for ``config.sliding.f1 == "callable"``.
+        known_B: x -> B(x) (or M) for ``model="known_B"`` with ``known_B_source="callable"``.
         name: the system name (also used in SimulationError messages).
 
     Raises:
@@ -107,19 +130,29 @@ class DnnIsmController(LeafSystem):
         * Every [NOT REPORTED] default is documented on the config dataclasses.
     """
 
-    def __init__(self, config: DnnIsmConfig | None = None, *, known_f1=None, name: str = "dnn_ism"):
+    def __init__(self, config: DnnIsmConfig | None = None, *, known_f1=None, known_B=None, name: str = "dnn_ism"):
         super().__init__()
-        config = DnnIsmConfig() if config is None else config
+        if config is None:
+            raise ConfigError(f"DnnIsmController({name}): a config is required (the controller has no plant-neutral "
+                              "gains); start from a preset: duffing_config() (§5.5.1), panda_sim_config() (§5.5.2), "
+                              "or a DnnIsmConfig with every plant-specific field set")
         self.set_name(name)
-        self.core = core = DnnIsmCore(config, known_f1=known_f1, name=name)
+        self.core = core = DnnIsmCore(config, known_f1=known_f1, known_B=known_B, name=name)
         self.config = config
         n, m, L = core.n, core.m, core.layout
         self._x = self.DeclareVectorInputPort("x", n)
         self._xr = self.DeclareVectorInputPort("x_ref", n)
         self._xdr = self.DeclareVectorInputPort("xdot_ref", n)
+        self._f_true = self._B_true = self._un_in = self._B_in = self._mode = None
         if core.oracle:
             self._f_true = self.DeclareVectorInputPort("f_true", core.n_f)
             self._B_true = self.DeclareVectorInputPort("B_true", m * m)
+        if core.external_nominal:
+            self._un_in = self.DeclareVectorInputPort("u_n", m)
+        if core.known_B_port:
+            self._B_in = self.DeclareVectorInputPort("B_known", m * m)
+        if core.mode_port:
+            self._mode = self.DeclareVectorInputPort("mode", 1)
         s0 = core.initial_state()
         self._g_u = self.DeclareDiscreteState(BasicVector(s0[L.u]))
         self._g_sig = self.DeclareDiscreteState(BasicVector(s0[L.signals]))
@@ -135,6 +168,30 @@ class DnnIsmController(LeafSystem):
             self.DeclareVectorOutputPort(sig, sl.stop - sl.start, self._make_calc(sl), prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("weight_norms", 2, self._calc_weight_norms, prerequisites_of_calc=ticket)
         self.DeclareStateOutputPort("signals", self._g_sig)
+        # the model at the CURRENT x and weights, for an external nominal (no dependence on u_n)
+        now = {self.discrete_state_ticket(self._g_int), self._x.ticket()}
+        for port in (self._f_true, self._B_true, self._B_in):
+            if port is not None:
+                now.add(port.ticket())
+        self._now_cache = [None, None]
+        self.DeclareVectorOutputPort("f_hat_now", core.n_f, self._calc_f_now, prerequisites_of_calc=now)
+        self.DeclareVectorOutputPort("B_hat_now", m * m, self._calc_B_now, prerequisites_of_calc=now)
+
+    def _model_now(self, context):
+        if self.core.oracle:
+            B = np.asarray(self._B_true.Eval(context), dtype=float)
+            return np.asarray(self._f_true.Eval(context), dtype=float), B.reshape(-1, order="F") if B.ndim == 2 else B
+        L = self.core.layout
+        th = context.get_discrete_state(self._g_int).get_value()[L.theta.start - self._nsig:]
+        Bk = self._B_in.Eval(context) if self._B_in is not None else None
+        f, B = self.core.estimates_from_theta(th, self._x.Eval(context), B_known=Bk)
+        return f, B.reshape(-1, order="F")
+
+    def _calc_f_now(self, context, output):
+        output.SetFromVector(self._model_now(context)[0])
+
+    def _calc_B_now(self, context, output):
+        output.SetFromVector(self._model_now(context)[1])
 
     def _make_calc(self, sl):
         g = self._g_sig
@@ -157,10 +214,16 @@ class DnnIsmController(LeafSystem):
         xr = self._xr.Eval(context)
         xdr = self._xdr.Eval(context) if self._xdr.HasValue(context) else self._zeros_n
         t = context.get_time()
-        if self.core.oracle:
-            self.core.step(buf, x, xr, xdr, t, self._f_true.Eval(context), self._B_true.Eval(context))
+        core = self.core
+        if core.oracle or core.external_nominal or core.known_B_port or core.mode_port:
+            core.step(buf, x, xr, xdr, t,
+                      self._f_true.Eval(context) if self._f_true is not None else None,
+                      self._B_true.Eval(context) if self._B_true is not None else None,
+                      u_n=self._un_in.Eval(context) if self._un_in is not None else None,
+                      B_known=self._B_in.Eval(context) if self._B_in is not None else None,
+                      mode=self._mode.Eval(context) if self._mode is not None else None)
         else:
-            self.core.step(buf, x, xr, xdr, t)
+            core.step(buf, x, xr, xdr, t)
         discrete_state.get_mutable_value(self._g_sig)[:] = buf[:nsig]
         discrete_state.get_mutable_value(self._g_int)[:] = buf[nsig:]
         discrete_state.get_mutable_value(self._g_u)[:] = buf[self.core.layout.u]
@@ -243,7 +306,7 @@ def split_selected_signals(data, controller: DnnIsmController, names) -> dict[st
 
 
 def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, input_port=None,
-                           known_f1=None, name: str = "dnn_ism") -> DnnIsmController:
+                           known_f1=None, known_B=None, name: str = "dnn_ism") -> DnnIsmController:
     """Adds a :class:`DnnIsmController` and, if given, connects the plant's ports.
 
     Args:
@@ -254,6 +317,7 @@ def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, in
         input_port: the plant's input port (size must equal ``config.num_inputs``); the
             controller's ``u`` is connected to it.
         known_f1: f1(x) for ``sliding.f1 == "callable"``.
+        known_B: x -> B(x) (or M) for ``model="known_B"`` with ``known_B_source="callable"``.
         name: the system name.
     Raises:
         ConfigError: a port size does not match (the message names the config field).
@@ -264,7 +328,7 @@ def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, in
     if input_port is not None and input_port.size() != config.num_inputs:
         raise ConfigError(f"DnnIsmConfig.num_inputs={config.num_inputs!r} does not match the plant's input port "
                           f"{input_port.get_name()!r} of size {input_port.size()}")
-    ctrl = builder.AddNamedSystem(name, DnnIsmController(config, known_f1=known_f1, name=name))
+    ctrl = builder.AddNamedSystem(name, DnnIsmController(config, known_f1=known_f1, known_B=known_B, name=name))
     if state_port is not None:
         builder.Connect(state_port, ctrl.GetInputPort("x"))
     if input_port is not None:

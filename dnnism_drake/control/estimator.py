@@ -10,7 +10,13 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from dnnism_drake.control.estimator_math import AdaptiveNetwork, NetworkConfig
+from dnnism_drake.control.estimator_math import (
+    AdaptationError,
+    AdaptationErrorConfig,
+    AdaptiveNetwork,
+    Cotangents,
+    NetworkConfig,
+)
 from dnnism_drake.control.sliding_math import SlidingConfig
 from dnnism_drake.errors import ConfigError, check_finite, check_positive
 
@@ -28,6 +34,7 @@ class DnnEstimator(LeafSystem):
         - sigma
         - u_n (effectiveness only)
         - phase (optional)
+        - premultiplier (drift, premultiplied only)
         output_ports:
         - y
         - norm_ratio
@@ -56,6 +63,11 @@ class DnnEstimator(LeafSystem):
         seed: seed of the default initial weights.
         output_bias: b0 of the initial output bias vec(b0 I) (effectiveness; spec P6).
         adapt: False freezes the weights.
+        error: the adaptation error e(sigma) that replaces sigma in the cotangents (linear or
+            BLF, :class:`~dnnism_drake.control.estimator_math.AdaptationErrorConfig`).
+        premultiplied: (drift only) the output is P(x) Phi_hat(x) with a known m x m P on the
+            ``premultiplier`` input (m^2, column-major; Ch. 9: P = M(q)^-1, a torque-level
+            network), and the cotangent is P^T C2^T e (9.19).
         name: system name.
 
     Notes:
@@ -68,10 +80,13 @@ class DnnEstimator(LeafSystem):
     def __init__(self, config: NetworkConfig | None = None, *, kind: str = "drift", num_states: int = 2,
                  num_inputs: int = 1, period: float = 1e-4, sliding: SlidingConfig | None = None,
                  theta0=None, seed: int = 0, output_bias: float = 1.0, adapt: bool = True,
+                 error: AdaptationErrorConfig | None = None, premultiplied: bool = False,
                  name: str = "dnn_estimator"):
         super().__init__()
         where = f"DnnEstimator({name})"
-        config = NetworkConfig() if config is None else config
+        if config is None:
+            raise ConfigError(f"{where}: a NetworkConfig is required (its learning rate depends on the plant; e.g. "
+                              "duffing_config().phi)")
         sliding = SlidingConfig() if sliding is None else sliding
         if kind not in KINDS:
             raise ConfigError(f"{where}: kind={kind!r}; allowed: {KINDS}")
@@ -94,17 +109,26 @@ class DnnEstimator(LeafSystem):
         self.estimator = AdaptiveNetwork(net, config, theta0, where=where)
         self.adapt = bool(adapt)
         self.n, self.m = n, m
+        self.cotangents = Cotangents(self.C1, self.C2, self.general)
+        self.error = AdaptationError(AdaptationErrorConfig() if error is None else error, m, f"{where}.error")
+        if premultiplied and (kind != "drift" or self.general):
+            raise ConfigError(f"{where}: premultiplied=True is for a drift network with known f1 (kind='drift'); got "
+                              f"kind={kind!r}, sliding.f1={sliding.f1!r}")
+        self.premultiplied = bool(premultiplied)
         N = net.num_params
         self._N = N
         self._x = self.DeclareVectorInputPort("x", n)
         self._sigma = self.DeclareVectorInputPort("sigma", m)
         self._un = self.DeclareVectorInputPort("u_n", m) if kind == "effectiveness" else None
         self._phase = self.DeclareVectorInputPort("phase", 1)
+        self._P = self.DeclareVectorInputPort("premultiplier", m * m) if self.premultiplied else None
         self._state = self.DeclareDiscreteState(BasicVector(np.concatenate([self.estimator.theta0, [0.0]])))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         own = {self.discrete_state_ticket(self._state)}
-        self.DeclareVectorOutputPort("y", net.n_out, self._calc_y,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._state), self._x.ticket()})
+        y_pre = {self.discrete_state_ticket(self._state), self._x.ticket()}
+        if self._P is not None:
+            y_pre.add(self._P.ticket())
+        self.DeclareVectorOutputPort("y", net.n_out, self._calc_y, prerequisites_of_calc=y_pre)
         self.DeclareVectorOutputPort("norm_ratio", 1, self._calc_ratio, prerequisites_of_calc=own)
         self.DeclareVectorOutputPort("projection_count", 1, self._calc_count, prerequisites_of_calc=own)
         self.DeclareVectorOutputPort("theta", N, self._calc_theta, prerequisites_of_calc=own)
@@ -117,8 +141,13 @@ class DnnEstimator(LeafSystem):
     def _theta(self, context) -> np.ndarray:
         return context.get_discrete_state(self._state).get_value()[: self._N]
 
+    def _premultiplier(self, context):
+        return self._P.Eval(context).reshape((self.m, self.m), order="F") if self._P is not None else None
+
     def _calc_y(self, context, output):
-        output.SetFromVector(self.estimator.forward(self._theta(context), self._x.Eval(context)))
+        y = self.estimator.forward(self._theta(context), self._x.Eval(context))
+        P = self._premultiplier(context)
+        output.SetFromVector(y if P is None else P @ y)
 
     def _calc_ratio(self, context, output):
         output.SetFromVector([self.estimator.norm_ratio(self._theta(context))])
@@ -129,12 +158,15 @@ class DnnEstimator(LeafSystem):
     def _calc_theta(self, context, output):
         output.SetFromVector(self._theta(context))
 
-    def cotangent(self, sigma, u_n=None) -> np.ndarray:
-        """g of (5.45)-(5.49): C2^T sigma, C^T sigma (general) or kron(u_n, C2^T sigma)."""
-        g2 = self.C2.T @ sigma
+    def cotangent(self, sigma, u_n=None, premultiplier=None) -> np.ndarray:
+        """g of (5.45)-(5.49) with e = e(sigma): P^T C2^T e, C^T e (general) or kron(u_n, C2^T e)
+        (:class:`~dnnism_drake.control.estimator_math.Cotangents`)."""
+        e, _ = self.error(np.asarray(sigma, dtype=float))
+        g2 = self.cotangents.c2t_e(e).copy()
         if self.kind == "drift":
-            return np.concatenate([self.C1.T @ sigma, g2]) if self.general else g2
-        return np.multiply.outer(np.asarray(u_n, dtype=float), g2).reshape(-1)
+            return self.cotangents.drift(e, np.zeros(self.net.n_out), g2=g2, premultiplier=premultiplier)
+        out = np.zeros((self.m, self.m))
+        return self.cotangents.effectiveness(np.asarray(u_n, dtype=float), g2, out).reshape(-1)
 
     def _update(self, context, discrete_state):
         phase = self._phase.Eval(context)[0] if self._phase.HasValue(context) else 1.0
@@ -142,7 +174,8 @@ class DnnEstimator(LeafSystem):
             return
         s = context.get_discrete_state(self._state).get_value()
         x = self._x.Eval(context)
-        g = self.cotangent(self._sigma.Eval(context), self._un.Eval(context) if self._un is not None else None)
+        g = self.cotangent(self._sigma.Eval(context), self._un.Eval(context) if self._un is not None else None,
+                           self._premultiplier(context))
         theta, active = self.estimator.adapt(s[: self._N], x, g, self.period)
         check_finite(self.get_name(), context.get_time(), theta=theta)
         out = discrete_state.get_mutable_value(self._state)

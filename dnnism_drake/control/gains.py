@@ -7,12 +7,13 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from dnnism_drake.control.gains_math import GainConfig, SupervisorConfig, gain_step, supervisor_step
+from dnnism_drake.control.gains_math import GainConfig, GainLaw, SupervisorConfig, supervisor_step
 from dnnism_drake.errors import ConfigError, as_matrix, check_finite, check_positive
 
 
 class DiscontinuousGain(LeafSystem):
-    """rho = rho1_hat + rho2_hat ||u_n||, with (rho1_hat, rho2_hat) adapted by (5.60) in phase 2.
+    """rho = rho1_hat + rho2_hat ||u_n||, the coefficients moved by the law of ``config.law``:
+    constant (Thm 5.1), (5.60) (Thm 5.2), (7.14a) (Thm 7.3) or the leaky (9.22) (Thm 9.1).
 
     .. pydrake_system::
 
@@ -21,6 +22,7 @@ class DiscontinuousGain(LeafSystem):
         - u_n
         - sigma
         - phase (optional)
+        - B (law 'leaky' with leaky_norm 'proof')
         output_ports:
         - rho
         - rho_hat
@@ -28,61 +30,64 @@ class DiscontinuousGain(LeafSystem):
     ``rho`` (1) has direct feedthrough from ``u_n`` only; ``rho_hat`` (2) comes from state.
 
     State: discrete (rho1_hat, rho2_hat), initially (rho1, rho2). Periodic update (period
-    Ts, offset 0): in phase 2 (``phase`` input > 1.5) and if ``config.adaptive``,
-    rho_i <- min(rho_bar_i, rho_i + Ts rate_i) with the rates of (5.60); constant otherwise
-    (and always when ``phase`` is unconnected: the constant gain of Thm 5.1).
+    Ts, offset 0): :meth:`GainLaw.step <dnnism_drake.control.gains_math.GainLaw.step>` when
+    the law acts (``adapt_in="always"``, or ``"phase2"`` with the ``phase`` input > 1.5; an
+    unconnected ``phase`` reads as phase 1, so the Thm 5.1 gain stays constant).
 
     Args:
-        config: rho1, rho2, a1, a2, gamma_hi and the caps (GainConfig).
-        C2: the sliding matrix C2 (m x m), for ||C2|| in (5.60).
+        config: rho1, rho2, the law and its constants (GainConfig).
+        C2: the sliding matrix C2 (m x m).
         period: Ts > 0 [s].
         name: system name.
 
     Notes:
         (5.60) uses the upper bound gamma_hi [UNSURE, spec §2.10 (i)]; a1, a2, the caps and
-        gamma_hi are [NOT REPORTED] (defaults on GainConfig). The gains never decrease
-        (spec P22).
+        gamma_hi are [NOT REPORTED] (defaults on GainConfig). The (5.60) and (7.14a) gains never
+        decrease (spec P22); the leaky gain is clamped to [0, rho1_bar].
     """
 
     def __init__(self, config: GainConfig | None = None, *, C2=None, period: float = 1e-4, name: str = "gain"):
         super().__init__()
         where = f"DiscontinuousGain({name})"
-        config = GainConfig() if config is None else config
-        config.validate(where)
+        if config is None:
+            raise ConfigError(f"{where}: a GainConfig is required (rho1, rho2 depend on the plant; e.g. "
+                              "duffing_config().gain, panda_sim_config().gain)")
         C2 = np.eye(1) if C2 is None else as_matrix(where, "C2", C2)
         if C2.shape[0] != C2.shape[1]:
             raise ConfigError(f"{where}: C2 has shape {C2.shape}; expected a square m x m matrix")
         m = C2.shape[0]
-        self.config = config
-        self.c2_norm = float(np.linalg.norm(C2, 2))
         self.period = check_positive(where, "period", period)
-        self.caps = config.caps()
+        self.law = GainLaw(config, C2, self.period, where)
+        self.config = config
+        self.c2_norm = self.law.c2_norm
+        self.caps = self.law.caps
+        self.m = m
         self.set_name(name)
         self._un = self.DeclareVectorInputPort("u_n", m)
         self._sigma = self.DeclareVectorInputPort("sigma", m)
         self._phase = self.DeclareVectorInputPort("phase", 1)
-        self._state = self.DeclareDiscreteState(BasicVector(np.array([config.rho1, config.rho2])))
+        self._B = self.DeclareVectorInputPort("B", m * m) if self.law.needs_B else None
+        self._state = self.DeclareDiscreteState(BasicVector(np.array(self.law.initial())))
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         own = self.discrete_state_ticket(self._state)
         self.DeclareVectorOutputPort("rho", 1, self._calc_rho, prerequisites_of_calc={own, self._un.ticket()})
         self.DeclareStateOutputPort("rho_hat", self._state)
 
     def _calc_rho(self, context, output):
-        r1, r2 = context.get_discrete_state(self._state).get_value()
         un = self._un.Eval(context)
-        output.SetFromVector([r1 + r2 * math.sqrt(float(un @ un))])
+        output.SetFromVector([self.law.value(context.get_discrete_state(self._state).get_value(),
+                                             math.sqrt(float(un @ un)))])
 
     def _update(self, context, discrete_state):
-        if not self.config.adaptive or not self._phase.HasValue(context) or self._phase.Eval(context)[0] < 1.5:
+        phase = self._phase.Eval(context)[0] if self._phase.HasValue(context) else 1.0
+        if not self.law.adapts(2.0 if phase > 1.5 else 1.0):
             return
-        r1, r2 = context.get_discrete_state(self._state).get_value()
+        rho_hat = context.get_discrete_state(self._state).get_value().copy()
         s, un = self._sigma.Eval(context), self._un.Eval(context)
-        g = self.config
-        new = gain_step(r1, r2, math.sqrt(float(s @ s)), math.sqrt(float(un @ un)), self.period,
-                        c2_norm=self.c2_norm, gamma_hi=g.gamma_hi, a1=g.a1, a2=g.a2,
-                        rho1_bar=self.caps[0], rho2_bar=self.caps[1])
-        check_finite(self.get_name(), context.get_time(), rho_hat=np.array(new))
-        discrete_state.get_mutable_value(self._state)[:] = new
+        B = self._B.Eval(context).reshape((self.m, self.m), order="F") if self._B is not None else None
+        self.law.step(rho_hat, math.sqrt(float(s @ s)), math.sqrt(float(un @ un)), B)
+        check_finite(self.get_name(), context.get_time(), rho_hat=rho_hat)
+        discrete_state.get_mutable_value(self._state)[:] = rho_hat
 
 
 class PhaseSupervisor(LeafSystem):

@@ -7,11 +7,11 @@ from pydrake.systems.framework import LeafSystem
 
 from dnnism_drake.control.nominal_math import (
     DuffingNominalConfig,
+    DuffingNominalLaw,
+    FeedbackLinearizingLaw,
     FeedbackLinearizingNominalConfig,
-    PseudoInverseSolver,
-    duffing_nominal,
 )
-from dnnism_drake.errors import ConfigError, as_vector
+from dnnism_drake.errors import ConfigError
 
 
 class _NominalBase(LeafSystem):
@@ -65,15 +65,16 @@ class DuffingNominal(_NominalBase):
                  name: str = "nominal"):
         super().__init__()
         config = DuffingNominalConfig() if config is None else config
-        config.validate(f"DuffingNominal({name})")
         self.config = config
-        self.K = as_vector(f"DuffingNominal({name})", "K", config.K, size=int(num_states))
+        self.law = DuffingNominalLaw(config, int(num_states), f"DuffingNominal({name})")
+        self.K = self.law.K
         self.set_name(name)
         self._declare(int(num_states), 1, int(n_f))
+        self._out = np.zeros(1)
 
     def _calc(self, context, output):
         e, xdr2, f2, B = self._inputs(context)
-        output.SetFromVector([duffing_nominal(f2[0], B[0, 0], e, xdr2[0], self.config, self.K)])
+        output.SetFromVector(self.law(e, xdr2, f2, B, self._out))
 
 
 class FeedbackLinearizingNominal(_NominalBase):
@@ -110,8 +111,9 @@ class FeedbackLinearizingNominal(_NominalBase):
                  num_inputs: int = 7, n_f: int | None = None, name: str = "nominal"):
         super().__init__()
         where = f"FeedbackLinearizingNominal({name})"
-        config = FeedbackLinearizingNominalConfig() if config is None else config
-        config.validate(where)
+        if config is None:
+            raise ConfigError(f"{where}: a FeedbackLinearizingNominalConfig is required (Kp, Kd depend on the plant; "
+                              "panda_sim_config().nominal has Kp = Kd = 5 I)")
         n, m = int(num_states), int(num_inputs)
         if not (1 <= m < n):
             raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m < n = {num_states!r}")
@@ -119,13 +121,12 @@ class FeedbackLinearizingNominal(_NominalBase):
         if n_f not in (m, n):
             raise ConfigError(f"{where}: n_f={n_f!r} must be m={m} or n={n}")
         self.config = config
-        self.K = config.gain_matrix(n, m, where)
-        self.solver = PseudoInverseSolver(m, config.inverse, damping=config.damping, rcond=config.rcond,
-                                          lu_rcond_min=config.lu_rcond_min)
+        self.law = FeedbackLinearizingLaw(config, n, m, where)
+        self.K, self.solver = self.law.K, self.law.solver
         self.set_name(name)
         self._declare(n, m, n_f)
+        self._out = np.zeros(m)
 
     def _calc(self, context, output):
         e, xdr2, f2, B = self._inputs(context)
-        r = f2 + self.K @ e - xdr2
-        output.SetFromVector(-self.solver.solve(np.asfortranarray(B), r))
+        output.SetFromVector(self.law(e, xdr2, f2, np.asfortranarray(B), self._out))

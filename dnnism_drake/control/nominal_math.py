@@ -21,6 +21,12 @@
   from the inverse; cheaper here than dgecon's estimate) is below ``lu_rcond_min``.
   ``inverse="damped"`` is damped least squares (B^T B + lambda^2 I)^{-1} B^T r (spec P8);
   ``inverse="svd"`` always calls numpy.linalg.pinv (reference; slow).
+* External (:class:`ExternalNominalConfig`): u_n comes from outside the controller (an MPC,
+  a CBF-QP, a human-reference law of Ch. 6, 9, 10) through its ``u_n`` input port.
+
+Each law is one class (:class:`DuffingNominalLaw`, :class:`FeedbackLinearizingLaw`), called
+by the composite controller and by the modular blocks alike; :func:`duffing_nominal` and
+:func:`feedback_linearizing_nominal` are convenience wrappers around them.
 """
 
 # no `from __future__ import annotations`: pydrake.common.yaml needs the real field types
@@ -74,8 +80,9 @@ class FeedbackLinearizingNominalConfig:
     """The feedback-linearising nominal law (5.73).
 
     Attributes:
-        kp: Kp = kp I when ``Kp`` is empty (5 in §5.5.2, 1 on the real robot, §5.6).
-        kd: Kd = kd I when ``Kd`` is empty.
+        kp: Kp = kp I when ``Kp`` is empty. Plant-specific, not set by default (0): 5 in
+            §5.5.2, 1 on the real robot (§5.6).
+        kd: Kd = kd I when ``Kd`` is empty (not set by default; 5 in §5.5.2).
         Kp: optional m x (n - m) matrix (nested list) overriding ``kp``.
         Kd: optional m x m matrix overriding ``kd``.
         inverse: ``"pinv"`` (Moore-Penrose, faithful; fast LU path), ``"damped"`` (damped
@@ -87,8 +94,8 @@ class FeedbackLinearizingNominalConfig:
             inverse agree to about 1e-8 relative].
     """
 
-    kp: float = 5.0
-    kd: float = 5.0
+    kp: float = 0.0
+    kd: float = 0.0
     Kp: list[list[float]] = dataclasses.field(default_factory=list)
     Kd: list[list[float]] = dataclasses.field(default_factory=list)
     inverse: str = "pinv"
@@ -97,8 +104,13 @@ class FeedbackLinearizingNominalConfig:
     lu_rcond_min: float = 1e-8
 
     def validate(self, where: str = "FeedbackLinearizingNominalConfig") -> None:
-        check_positive(where, "kp", self.kp)
-        check_positive(where, "kd", self.kd)
+        for name in ("kp", "kd"):
+            v, M = getattr(self, name), getattr(self, name.capitalize())
+            if len(M) == 0 and v == 0.0:
+                raise ConfigError(f"{where}.{name} is not set (0): it depends on the plant; e.g. "
+                                  "panda_sim_config() uses kp = kd = 5")
+            if len(M) == 0:
+                check_positive(where, name, v)
         if self.inverse not in INVERSE_MODES:
             raise ConfigError(f"{where}.inverse={self.inverse!r}; allowed: {INVERSE_MODES}")
         check_positive(where, "damping", self.damping)
@@ -183,21 +195,106 @@ class PseudoInverseSolver:
         return out
 
 
+@dataclasses.dataclass
+class ExternalNominalConfig:
+    """u_n is not computed by the controller: it comes in on the ``u_n`` input port.
+
+    The block that computes it (an MPC, a QP, a human-reference law) can read the controller's
+    ``f_hat_now`` / ``B_hat_now`` outputs: Phi_hat(x(t)) and B_hat(x(t)) with the weights of
+    the current sample, computed from the ``x`` input and the state (no dependence on
+    ``u_n``, so no algebraic loop). At a sample time t_k they equal the f_hat_k, B_hat_k the
+    controller uses in that sample's update.
+    """
+
+
+class DuffingNominalLaw:
+    """u_n of (5.71) for m = 1: -(f2_hat + K e - x2*') / den(B_hat) (the one implementation).
+
+    Args:
+        config: K, eps_den, the denominator mode, the feed-forward flag.
+        n: the state size (K has n entries).
+    """
+
+    def __init__(self, config: DuffingNominalConfig, n: int, where: str = "DuffingNominalConfig"):
+        config.validate(where)
+        self.config = config
+        self.K = as_vector(where, "K", config.K, size=int(n))
+        self._clip = config.denominator == "clip"
+        self.used_svd = False
+
+    def __call__(self, e, xdot2_ref, f2_hat, B_hat, out) -> np.ndarray:
+        """Writes u_n into ``out`` (size 1) and returns it; B_hat is 1 x 1 (or size 1)."""
+        c = self.config
+        num = float(f2_hat[0]) + float(self.K.dot(e))
+        if c.feedforward:
+            num -= float(xdot2_ref[0])
+        b = float(B_hat[0, 0]) if np.ndim(B_hat) == 2 else float(B_hat[0])
+        den = max(b, c.gamma_lo) if self._clip else b + c.eps_den
+        out[0] = -num / den
+        return out
+
+
+class FeedbackLinearizingLaw:
+    """u_n of (5.73): -B_hat^+ (f2_hat + Kp e1 + Kd e2 - x2*'), computed as
+    B_hat^+ (x2*' - f2_hat - K e) with K = [Kp Kd] (the one implementation).
+
+    Attributes:
+        used_svd: whether the last call took the SVD pseudoinverse (ill-conditioned B_hat).
+    """
+
+    def __init__(self, config: FeedbackLinearizingNominalConfig, n: int, m: int,
+                 where: str = "FeedbackLinearizingNominalConfig"):
+        config.validate(where)
+        self.config = config
+        self.K = config.gain_matrix(int(n), int(m), where)
+        self.solver = PseudoInverseSolver(int(m), config.inverse, damping=config.damping, rcond=config.rcond,
+                                          lu_rcond_min=config.lu_rcond_min)
+        self._r = np.zeros(int(m))
+        self.used_svd = False
+
+    def __call__(self, e, xdot2_ref, f2_hat, B_hat, out) -> np.ndarray:
+        """Writes u_n into ``out`` and returns it; B_hat is m x m (Fortran order is fastest)."""
+        fl_nominal_kernel(self.K, self.solver, e, xdot2_ref, f2_hat, B_hat, self._r, out)
+        self.used_svd = self.solver.used_svd
+        return out
+
+
+def fl_nominal_kernel(K, solver: PseudoInverseSolver, e, xdot2_ref, f2_hat, B_hat, r, out) -> np.ndarray:
+    """The arithmetic of (5.73): r = x2*' - (K e + f2_hat), u_n = B_hat^+ r into ``out``."""
+    K.dot(e, out=r)
+    r += f2_hat
+    np.subtract(xdot2_ref, r, out=r)
+    return solver.solve(B_hat, r, out=out)
+
+
+def make_nominal_law(config, n: int, m: int, where: str = "nominal"):
+    """The law object of a nominal config, or None for :class:`ExternalNominalConfig`."""
+    if isinstance(config, DuffingNominalConfig):
+        if m != 1:
+            raise ConfigError(f"{where}: DuffingNominalConfig (5.71) is for m = 1; got num_inputs={m}")
+        return DuffingNominalLaw(config, n, where)
+    if isinstance(config, FeedbackLinearizingNominalConfig):
+        return FeedbackLinearizingLaw(config, n, m, where)
+    if isinstance(config, ExternalNominalConfig):
+        return None
+    raise ConfigError(f"{where}={config!r} must be a DuffingNominalConfig, a FeedbackLinearizingNominalConfig "
+                      "or an ExternalNominalConfig")
+
+
 def duffing_nominal(f2_hat: float, B_hat: float, e, xdot2_ref: float, config: DuffingNominalConfig,
                     K=None) -> float:
-    """u_n of (5.71) for m = 1: -(f2_hat + K e - x2*') / den(B_hat)."""
-    K = np.asarray(config.K, dtype=float) if K is None else K
-    num = float(f2_hat) + float(K @ np.asarray(e, dtype=float))
-    if config.feedforward:
-        num -= float(xdot2_ref)
-    den = float(B_hat) + config.eps_den if config.denominator == "eps" else max(float(B_hat), config.gamma_lo)
-    return -num / den
+    """u_n of (5.71) for m = 1: -(f2_hat + K e - x2*') / den(B_hat) (wraps :class:`DuffingNominalLaw`)."""
+    cfg = config if K is None else dataclasses.replace(config, K=list(np.asarray(K, dtype=float).reshape(-1)))
+    e = np.asarray(e, dtype=float)
+    law = DuffingNominalLaw(cfg, e.size)
+    return float(law(e, [xdot2_ref], [f2_hat], np.array([[float(B_hat)]]), np.zeros(1))[0])
 
 
 def feedback_linearizing_nominal(f2_hat, B_hat, e, xdot2_ref, K, solver: PseudoInverseSolver,
                                  out=None) -> np.ndarray:
-    """u_n of (5.73): -B_hat^+ (f2_hat + K e - x2*'), K = [Kp Kd]."""
-    r = np.asarray(f2_hat, dtype=float) + K @ np.asarray(e, dtype=float) - np.asarray(xdot2_ref, dtype=float)
-    out = solver.solve(np.asarray(B_hat, dtype=float), r, out)
-    np.negative(out, out=out)
-    return out
+    """u_n of (5.73): -B_hat^+ (f2_hat + K e - x2*'), K = [Kp Kd] (the arithmetic of
+    :class:`FeedbackLinearizingLaw`)."""
+    K = np.asarray(K, dtype=float)
+    out = np.empty(K.shape[0]) if out is None else out
+    return fl_nominal_kernel(K, solver, np.asarray(e, dtype=float), np.asarray(xdot2_ref, dtype=float),
+                             np.asarray(f2_hat, dtype=float), np.asarray(B_hat, dtype=float), np.empty(K.shape[0]), out)

@@ -16,10 +16,31 @@ x*' = 0 would make sigma jump by -C dx* (spec P3). Note that z_hat is driven by 
 control u_n only, never by u = u_n + u_r (5.43); the switching part acts through the plant.
 
 Forward Euler with period Ts: ``w_{k+1} = w_k + Ts (C1 f1_k + C2 (f2_hat_k + B_hat_k u_n,k))``.
+
+Generic form (:class:`IntegralSlidingLaw`, the ONE implementation used by the composite
+controller and by the modular :class:`~dnnism_drake.control.sliding.IntegralSlidingVariable`)::
+
+    sigma = C xi - w,   w_{k+1} = w_k + Ts (C1 y1_k + C2 y2_k),   w(t_a) = C xi(t_a)
+
+with xi the sliding coordinate and y = [y1; y2] the model-predicted xi' under the NOMINAL
+input only:
+
+* state form (Ch. 5, 6, 9, 10): xi = x, y1 = f1 (x2, a known f1 or f1_hat), y2 = f2_hat + B_hat u_n;
+* observer form (7.9)-(7.10) (Ch. 7): xi = x - x_hat, y1 = Phi_hat^[1](x) - d1,
+  y2 = Phi_hat^[2](x) - d2 + (B(x) - B(x_hat)) u - B(x_hat) v_n, w(t0) = z(t0) = 0 because
+  x_hat(t0) = x(t0) (:func:`observer_rates`).
+
+Anchors (spec-ch6 §2.6, §3.5 and (6.7); spec-ch10 §2.7): re-setting ``w := C xi(t_k)`` makes
+sigma(t_k) = 0 and is exactly the ISM restarted at t_k (z(t_k) = sigma0(t_k)). It happens at
+the first sample (P2), and, when configured, whenever the ``mode`` input changes value
+(``reset_on_mode``) or the reference jumps (``reset_on_reference_jump``: x*_k departs from its
+one-step prediction x*_{k-1} + Ts x*'_{k-1} by more than the threshold,
+:func:`reference_jumped`).
 """
 
 # no `from __future__ import annotations`: pydrake.common.yaml needs the real field types
 import dataclasses
+import math
 
 import numpy as np
 
@@ -77,7 +98,9 @@ def integral_sigma(C, x, w) -> np.ndarray:
 
 
 def w_rate(C1, C2, f1, f2_hat, B_hat, u_n) -> np.ndarray:
-    """w' = C1 f1 + C2 (f2_hat + B_hat u_n) (I1 of (5.43)); f1 known or estimated."""
+    """w' = C1 f1 + C2 (f2_hat + B_hat u_n) (I1 of (5.43)); f1 known or estimated.
+
+    The literal formula, an independent reference for tests of :class:`IntegralSlidingLaw`."""
     return C1 @ np.asarray(f1, dtype=float) + C2 @ (np.asarray(f2_hat, dtype=float)
                                                     + np.asarray(B_hat, dtype=float) @ np.asarray(u_n, dtype=float))
 
@@ -89,8 +112,87 @@ def z_hat_rate(C1, C2, f1, f2_hat, B_hat, u_n, xdot_ref) -> np.ndarray:
     return w_rate(C1, C2, f1, f2_hat, B_hat, u_n) - C1 @ xdr[:p] - C2 @ xdr[p:]
 
 
+def predicted_x2_rate(f2_hat, B_hat, u_n, out) -> np.ndarray:
+    """y2 = f2_hat + B_hat u_n (state form of (5.43)): the model-predicted x2' under u_n only."""
+    B_hat.dot(u_n, out=out)
+    out += f2_hat
+    return out
+
+
+def observer_rates(phi_hat, d, B_x, B_xhat, u, v_n, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """(y1, y2) of the observer form (7.10): y1 = Phi_hat^[1](x) - d1,
+    y2 = Phi_hat^[2](x) - d2 + (B(x) - B(x_hat)) u - B(x_hat) v_n.
+
+    Args:
+        phi_hat: the drift estimate at the PLANT state x (n = [Phi1; Phi2]).
+        d: the observer's drift (n; reading A: Phi_hat(x), B: Phi_hat(x_hat), D: 0).
+        B_x, B_xhat: B(x) and B(x_hat) (m x m).
+        u: the applied control (the observer uses u, not u + Delta u); v_n: the observer's
+            nominal injection.
+        p: n - m.
+    """
+    phi_hat, d = np.asarray(phi_hat, dtype=float), np.asarray(d, dtype=float)
+    y1 = phi_hat[:p] - d[:p]
+    y2 = phi_hat[p:] - d[p:] + (B_x - B_xhat) @ np.asarray(u, dtype=float) - B_xhat @ np.asarray(v_n, dtype=float)
+    return y1, y2
+
+
+def reference_jumped(x_ref, prev_x_ref, prev_xdot_ref, period: float, threshold: float) -> bool:
+    """True if ||x*_k - (x*_{k-1} + Ts x*'_{k-1})|| > threshold (a jump of the reference, as at
+    every vision frame of Ch. 10; a smooth reference moves by O(Ts^2) from its prediction)."""
+    d = np.asarray(x_ref, dtype=float) - prev_x_ref - period * prev_xdot_ref
+    return math.sqrt(float(d @ d)) > threshold
+
+
+class IntegralSlidingLaw:
+    """sigma = C xi - w and w_{k+1} = w_k + Ts (C1 y1 + C2 y2): the one implementation (see the
+    module docstring), with the identity shortcuts of the Ch. 5 experiments (C1 = C2 = I).
+
+    Args:
+        C1, C2: the sliding matrices (m x (n - m), m x m).
+        period: Ts [s].
+    """
+
+    def __init__(self, C1, C2, period: float):
+        self.C1, self.C2 = np.asarray(C1, dtype=float), np.asarray(C2, dtype=float)
+        self.C = np.hstack([self.C1, self.C2])
+        self.m, self.p = self.C2.shape[0], self.C1.shape[1]
+        self.period = float(period)
+        self.c2_identity = bool(np.array_equal(self.C2, np.eye(self.m)))
+        self.c1_identity = self.p == self.m and bool(np.array_equal(self.C1, np.eye(self.m)))
+        self._tmp = np.zeros(self.m)
+
+    def anchor(self, xi, w) -> None:
+        """w <- C xi: sigma = 0 at this sample (the first sample, P2, or a reset)."""
+        np.dot(self.C, xi, out=w)
+
+    def sigma(self, xi, w, out) -> np.ndarray:
+        """out <- C xi - w."""
+        p = self.p
+        if self.c1_identity and self.c2_identity:
+            np.add(xi[:p], xi[p:], out=out)
+        else:
+            self.C.dot(xi, out=out)
+        out -= w
+        return out
+
+    def advance(self, w, y1, y2) -> None:
+        """w <- w + Ts (C1 y1 + C2 y2) in place (``y2`` may be overwritten)."""
+        tmp = y2
+        if not self.c2_identity:
+            tmp = self.C2.dot(y2, out=self._tmp)
+        if self.c1_identity:
+            tmp += y1
+        else:
+            tmp += self.C1.dot(y1)
+        tmp *= self.period
+        w += tmp
+
+
 #: Values of ``SlidingConfig.f1``.
 F1_MODES = ("x2", "network", "callable")
+#: Values of ``SlidingConfig.form``.
+SLIDING_FORMS = ("state", "observer")
 
 
 @dataclasses.dataclass
@@ -106,6 +208,14 @@ class SlidingConfig:
             §2.12; needs n - m = m); ``"network"`` = the general case, Phi_hat estimates
             [f1; f2] and the drift cotangent is C^T sigma; ``"callable"`` = a known f1(x) given
             to the block's constructor.
+        form: ``"state"`` (xi = x, every controller) or ``"observer"`` (xi = x - x_hat, the
+            ISM unknown-input observer of (7.9)-(7.10); modular IntegralSlidingVariable only).
+        reset_on_mode: re-anchor sigma (w := C xi, so sigma = 0) at every sample where the
+            ``mode`` input differs from its value at the previous sample: the resets of
+            (6.7) / spec-ch6 §3.5 at each change of the avoidance flag. Default off (Ch. 5).
+        reset_on_reference_jump: a threshold on ||x*_k - (x*_{k-1} + Ts x*'_{k-1})||; above
+            it sigma is re-anchored (spec-ch10 §2.7: "reset z := sigma0 whenever q* changes").
+            0 = off (default: with sigma = C x - w a jump leaves sigma continuous anyway, P3).
     """
 
     c1: float = 1.0
@@ -113,12 +223,18 @@ class SlidingConfig:
     C1: list[list[float]] = dataclasses.field(default_factory=list)
     C2: list[list[float]] = dataclasses.field(default_factory=list)
     f1: str = "x2"
+    form: str = "state"
+    reset_on_mode: bool = False
+    reset_on_reference_jump: float = 0.0
 
     def validate(self, where: str = "SlidingConfig") -> None:
         check_positive(where, "c1", self.c1)
         check_positive(where, "c2", self.c2)
         if self.f1 not in F1_MODES:
             raise ConfigError(f"{where}.f1={self.f1!r}; allowed: {F1_MODES}")
+        if self.form not in SLIDING_FORMS:
+            raise ConfigError(f"{where}.form={self.form!r}; allowed: {SLIDING_FORMS}")
+        check_positive(where, "reset_on_reference_jump", self.reset_on_reference_jump, allow_zero=True)
 
     def matrices(self, n: int, m: int, where: str = "SlidingConfig") -> tuple[np.ndarray, np.ndarray]:
         """(C1, C2) for state size n and input size m (see :func:`sliding_matrices`)."""

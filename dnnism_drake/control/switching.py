@@ -11,12 +11,13 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from dnnism_drake.control.switching_math import SwitchingConfig, lowpass_factor, switching_law
+from dnnism_drake.control.switching_math import SwitchingConfig, lowpass_factor, lowpass_update, switching_law
 from dnnism_drake.errors import ConfigError, check_finite, check_positive
 
 
 class DiscontinuousControl(LeafSystem):
-    """u_r = -rho sigma/||sigma|| (5.44), -rho sign(sigma) (2.5) or -rho sigma/(||sigma|| + eps_bl) (5.70).
+    """u_r = -rho sigma/||sigma|| (5.44), -rho sign(sigma) (2.5) or -rho sigma/(||sigma|| + eps_bl) (5.70)
+    (with ``config.sign = +1``: the observer injection +rho sigma/||sigma||, (7.4)).
 
     .. pydrake_system::
 
@@ -55,7 +56,7 @@ class DiscontinuousControl(LeafSystem):
     def _calc(self, context, output):
         rho = self._rho.Eval(context)[0]
         output.SetFromVector(switching_law(self.config.law, self._sigma.Eval(context), rho,
-                                           eps_bl=self.config.eps_bl))
+                                           eps_bl=self.config.eps_bl, sign=float(self.config.sign)))
 
 
 class AverageControlFilter(LeafSystem):
@@ -108,11 +109,11 @@ class AverageControlFilter(LeafSystem):
             self.DeclareStateOutputPort("u_av", self._state)
 
     def _calc_lookahead(self, context, output):
-        s = context.get_discrete_state(self._state).get_value()
-        output.SetFromVector(self.a * s + (1.0 - self.a) * self._ur.Eval(context))
+        s = context.get_discrete_state(self._state).get_value().copy()
+        output.SetFromVector(lowpass_update(s, self._ur.Eval(context), self.a))
 
     def _update(self, context, discrete_state):
-        s = context.get_discrete_state(self._state).get_value()
-        new = self.a * s + (1.0 - self.a) * self._ur.Eval(context)
+        s = context.get_discrete_state(self._state).get_value().copy()
+        new = lowpass_update(s, self._ur.Eval(context), self.a)
         check_finite(self.get_name(), context.get_time(), u_av=new)
         discrete_state.get_mutable_value(self._state)[:] = new

@@ -3,8 +3,8 @@
 An experiment is a config dataclass plus a ``run(config, results, progress)`` function
 that builds its Diagram from library blocks, simulates it, writes time series and plots
 into ``results`` and returns the scalar figures of merit (``metrics.json``). The modules
-under ``diagrams/`` each define one ``EXPERIMENT``; ``dnnism-drake`` finds them through
-the registry in ``diagrams/__init__.py``.
+under ``diagrams/`` (installed as ``dnnism_drake.diagrams``) each define one ``EXPERIMENT``;
+``dnnism-drake`` finds them through the registry in ``diagrams/__init__.py``.
 """
 
 from dnnism_drake.experiments.config import (
@@ -13,7 +13,7 @@ from dnnism_drake.experiments.config import (
     load_config,
     validate_config,
 )
-from dnnism_drake.experiments.registry import Experiment, find_experiment, list_experiments
+from dnnism_drake.experiments.registry import Experiment, find_experiment, list_experiments, summary_row
 from dnnism_drake.experiments.results import Results
 from dnnism_drake.experiments.simulate import advance_with_progress
 
@@ -26,5 +26,6 @@ __all__ = [
     "find_experiment",
     "list_experiments",
     "load_config",
+    "summary_row",
     "validate_config",
 ]

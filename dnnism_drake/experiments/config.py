@@ -135,11 +135,18 @@ def apply_overrides(config, overrides: list[str]):
 
 
 def validate_config(config) -> None:
-    """Calls ``validate()`` on the config and on each nested dataclass (depth first)."""
+    """Calls ``validate()`` on the config and on each nested dataclass (depth first), then
+    rejects any nan left (a config's own ``validate()`` runs first, so that a field that is
+    "not set" (nan) by design gets its specific message)."""
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
         if dataclasses.is_dataclass(value):
             validate_config(value)
+    own = getattr(config, "validate", None)
+    if callable(own):
+        own()
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
         if isinstance(value, float) and math.isnan(value):
             raise ConfigError(f"{type(config).__name__}.{f.name}=nan is not allowed")
     if hasattr(config, "duration"):

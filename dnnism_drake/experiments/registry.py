@@ -1,8 +1,10 @@
 """The experiment registry: names, one-line summaries, config types and run functions.
 
-Experiments live in the top-level ``diagrams`` package, one module per dissertation
-experiment; ``diagrams/__init__.py`` maps each name to ``"module:attribute"`` (an
-:class:`Experiment`) and a one-line summary. Modules are imported only when used, so ``list`` is fast.
+Experiments live in the package ``dnnism_drake.diagrams`` (the repository's top-level
+folder ``diagrams/``, installed under the library's namespace: PyPI has an unrelated
+``diagrams``), one module per dissertation experiment; ``diagrams/__init__.py`` maps each
+name to ``"module:attribute"`` (an :class:`Experiment`) and a one-line summary. Modules are
+imported only when used, so ``list`` is fast.
 """
 
 from __future__ import annotations
@@ -24,16 +26,66 @@ class Experiment:
         config_type: the config dataclass (every field defaulted; has ``duration``).
         run: ``run(config, results, progress) -> dict`` of metrics; it writes time series
             and plots into ``results`` (a :class:`Results`).
+        summarize: optional ``summarize(metrics) -> list[dict]``, the few headline figures
+            that ``dnnism-drake run`` prints at the end of a run instead of every metric
+            (those stay in ``metrics.json`` and ``dnnism-drake show``). Each row is a dict
+            ``{"figure": str, "value": number | None, "target": str, "pass": bool | None}``;
+            build rows with :func:`summary_row`. (Named ``summarize`` because ``summary``
+            is the one-line description above.)
     """
 
     name: str
     summary: str
     config_type: type
     run: Callable
+    summarize: Callable[[dict], list[dict]] | None = None
+
+
+def summary_row(figure: str, value, target: str = "", passed: bool | None = None, *,
+                at_most: float | None = None, at_least: float | None = None) -> dict:
+    """One row of an experiment's end-of-run summary (see :attr:`Experiment.summarize`).
+
+    Args:
+        figure: what is measured, e.g. ``"max ||sigma|| on [2, 15] s"``.
+        value: the measured number; None when it was not measured (a variant switched
+            off), which makes the row "n.a.".
+        target: the claim or target in words, e.g. ``"<= 2e-3"``; generated from
+            ``at_most``/``at_least`` when empty.
+        passed: True/False, or None when the figure has no pass/fail target; computed
+            from ``at_most``/``at_least`` when those are given (a NaN value fails).
+        at_most, at_least: a bound that the value must not exceed / fall below.
+
+    Returns:
+        ``{"figure", "value", "target", "pass"}``.
+    """
+    import math
+    import numbers
+
+    if not isinstance(figure, str) or not figure:
+        raise ConfigError(f"summary_row: figure={figure!r} must be a non-empty string")
+    if value is not None:
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ConfigError(f"summary_row({figure!r}): value={value!r} must be a real number or None")
+        value = float(value) if not isinstance(value, numbers.Integral) else int(value)
+    bounds = [(b, op) for b, op in ((at_most, "<="), (at_least, ">=")) if b is not None]
+    if bounds and passed is not None:
+        raise ConfigError(f"summary_row({figure!r}): give passed= or at_most=/at_least=, not both")
+    if bounds:
+        if not target:
+            target = " and ".join(f"{op} {b:.3g}" for b, op in bounds)
+        if value is None:
+            passed = None
+        elif math.isnan(value):
+            passed = False
+        else:
+            passed = all(value <= b if op == "<=" else value >= b for b, op in bounds)
+    if passed is not None and not isinstance(passed, bool):
+        passed = bool(passed)
+    return {"figure": figure, "value": value, "target": str(target), "pass": passed}
 
 
 def _registry() -> dict[str, tuple[str, str]]:
-    diagrams = importlib.import_module("diagrams")
+    diagrams = importlib.import_module("dnnism_drake.diagrams")
     return diagrams.EXPERIMENTS
 
 

@@ -102,6 +102,49 @@ def reproject_subspace(theta_a, radius: float, struct2: float = 0.0) -> bool:
     return True
 
 
+def project_rate_blocks(theta, tau, blocks, bounds, alphas, struct2, enabled=None, metric=None) -> int:
+    """The smooth projection (5.54) of ``tau`` block by block, in place (the ONE loop used by
+    :class:`BallProjection` and by the DNN-ISM controller's fused step).
+
+    Args:
+        theta, tau: flat parameter vector and its (possibly already scaled) rate; the
+            projection is linear in ``tau``, so scaling by Ts before or after is the same law.
+        blocks: (start, stop) or slices of the ADAPTABLE entries of each block.
+        bounds, alphas, struct2: V̄_b, α_b and the squared norm of the fixed entries per block.
+        enabled: optional per-block flags (False: that block is not projected).
+        metric: optional diagonal of Θ over theta (None: Θ = υI).
+    Returns:
+        The number of blocks whose correction branch was active.
+    """
+    active = 0
+    for b, blk in enumerate(blocks):
+        if enabled is not None and not enabled[b]:
+            continue
+        sa = blk if isinstance(blk, slice) else slice(blk[0], blk[1])
+        new, hit = project_rate_subspace(theta[sa], tau[sa], bounds[b], alphas[b], struct2[b],
+                                         None if metric is None else metric[sa])
+        if hit:
+            tau[sa] = new
+            active += 1
+    return active
+
+
+def reproject_blocks(theta, blocks, radius, struct2, enabled=None, norms2=None) -> int:
+    """Radial re-projection of each block onto ||theta_b|| <= radius_b, in place (the ONE loop
+    used by :class:`BallProjection` and the controller's fused step); ``norms2`` (optional,
+    per block) is updated for the blocks that were rescaled. Returns how many were."""
+    count = 0
+    for b, blk in enumerate(blocks):
+        if enabled is not None and not enabled[b]:
+            continue
+        sa = blk if isinstance(blk, slice) else slice(blk[0], blk[1])
+        if reproject_subspace(theta[sa], radius[b], struct2[b]):
+            count += 1
+            if norms2 is not None:
+                norms2[b] = float(theta[sa] @ theta[sa]) + struct2[b]
+    return count
+
+
 class BallProjection:
     """Block-wise projection of a flat parameter vector (one ball per block, (5.50)).
 
@@ -152,19 +195,14 @@ class BallProjection:
         None / a scalar for Θ = υI."""
         if metric is not None and np.isscalar(metric):
             metric = None  # a scalar metric cancels, (5.54)
-        active = 0
-        for b, sa in enumerate(self.adapt_blocks):
-            tau[sa], hit = project_rate_subspace(theta[sa], tau[sa], self.bounds[b], self.alpha[b],
-                                                 self.fixed_norm2[b], None if metric is None else metric[sa])
-            active += hit
-        return active
+        return project_rate_blocks(theta, tau, self.adapt_blocks, self.bounds, self.alpha, self.fixed_norm2,
+                                   metric=metric)
 
     def reproject(self, theta) -> int:
         """Radial re-projection of each block in place; returns the number rescaled."""
         if not self.reproject_enabled:
             return 0
-        return sum(reproject_subspace(theta[sa], self.bounds[b] + self.alpha[b], self.fixed_norm2[b])
-                   for b, sa in enumerate(self.adapt_blocks))
+        return reproject_blocks(theta, self.adapt_blocks, self.bounds + self.alpha, self.fixed_norm2)
 
     def norms(self, theta) -> np.ndarray:
         """||θ_b|| for each block."""

@@ -14,11 +14,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
 
 from dnnism_drake.control.dnn_ism import DnnIsmController, add_dnn_ism_controller
-from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, DnnIsmCore, panda_sim_config
+from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, DnnIsmCore, duffing_config, panda_sim_config
 from dnnism_drake.control.estimator_math import NetworkConfig
 from dnnism_drake.control.gains_math import GainConfig, SupervisorConfig
 from dnnism_drake.control.modular import make_modular_dnn_ism
-from dnnism_drake.control.nominal_math import FeedbackLinearizingNominalConfig
+from dnnism_drake.control.estimator_math import AdaptationErrorConfig
+from dnnism_drake.control.nominal_math import ExternalNominalConfig, FeedbackLinearizingNominalConfig
 from dnnism_drake.control.oracle import DuffingOracle
 from dnnism_drake.control.sliding_math import SlidingConfig
 from dnnism_drake.control.sources import piecewise_constant_source
@@ -97,13 +98,26 @@ def get_logs(sim, logs):
 
 # ---------------------------------------------------------------------- configuration
 def test_config_yaml_round_trip():
-    for cfg in (DnnIsmConfig(), panda_sim_config()):
+    for cfg in (duffing_config(), panda_sim_config()):
         text = dump_config(cfg)
         back = load_config(DnnIsmConfig, data=text)
         assert dump_config(back) == text
     cfg = load_config(DnnIsmConfig, data="nominal: !FeedbackLinearizingNominalConfig {kp: 2.0}\n"
-                                         "num_states: 14\nnum_inputs: 7\ngain: {rho1: 0.5, rho2: 1.5}\n")
+                                         "gain: {rho1: 0.7, rho2: 1.5}\n", defaults=panda_sim_config())
     assert isinstance(cfg.nominal, FeedbackLinearizingNominalConfig) and cfg.nominal.kp == 2.0
+    assert cfg.gain.rho1 == 0.7 and cfg.gain.gamma_hi == 5.0 and cfg.num_states == 14
+    # plant-neutral: the bare config holds no Duffing (or Panda) numbers and says what is missing
+    bare = DnnIsmConfig()
+    assert bare.num_states == 0 and bare.phi.learning_rate == 0.0 and math.isnan(bare.gain.rho1)
+    with pytest.raises(ConfigError, match="duffing_config"):
+        bare.validate()
+    with pytest.raises(ConfigError, match="panda_sim_config"):
+        DnnIsmController()
+    text = dump_config(DnnIsmConfig(model="known_B", nominal=ExternalNominalConfig(),
+                                    error=AdaptationErrorConfig(kind="blf", eps_sigma=0.1),
+                                    gain=GainConfig(law="leaky", rho1=0.0, rho2=0.0, mu=0.85, eps_sigma=0.3, rho1_bar=50.0)))
+    back = load_config(DnnIsmConfig, data=text + "num_states: 4\nnum_inputs: 2\nphi: {learning_rate: 1.0}\n")
+    assert isinstance(back.nominal, ExternalNominalConfig) and back.error.kind == "blf" and back.gain.law == "leaky"
 
 
 @pytest.mark.parametrize("overrides, field", [
@@ -111,21 +125,31 @@ def test_config_yaml_round_trip():
     (dict(period=-1e-4), "period"),
     (dict(num_states=3), "n - m = m"),
     (dict(num_inputs=2), "num_inputs"),
-    (dict(phi=NetworkConfig(learning_rate=0.0)), "phi: learning_rate"),
+    (dict(phi=NetworkConfig(learning_rate=0.0)), "phi.learning_rate is not set"),
     (dict(psi=NetworkConfig(learning_rate=-5.0)), "psi: learning_rate"),
-    (dict(gain=GainConfig(rho1=0.0)), "rho1"),
-    (dict(gain=GainConfig(rho2=-0.01)), "rho2"),
+    (dict(gain=GainConfig(rho1=0.0, rho2=0.01, gamma_hi=1.0)), "rho1"),
+    (dict(gain=GainConfig(rho1=0.1, rho2=-0.01, gamma_hi=1.0)), "rho2"),
+    (dict(gain=GainConfig()), "gain.rho1 is not set"),
+    (dict(gain=GainConfig(rho1=0.1, rho2=0.01)), "gamma_hi is not set"),
+    (dict(num_states=0), "preset"),
+    (dict(nominal=FeedbackLinearizingNominalConfig()), "kp is not set"),
+    (dict(switching=SwitchingConfig(sign=0.5)), "sign"),
+    (dict(gain=GainConfig(rho1=0.0, rho2=0.0, law="leaky", mu=0.85, eps_sigma=0.3)), "rho1_bar"),
+    (dict(sliding=SlidingConfig(form="observer")), "observer"),
+    (dict(drift_output="torque"), "known_B"),
     (dict(supervisor=SupervisorConfig(varsigma=0.0)), "varsigma"),
     (dict(switching=SwitchingConfig(mu=0.0)), "mu"),
     (dict(sliding=SlidingConfig(C2=[[0.0]])), "C2"),
     (dict(num_states=14, num_inputs=7), "DuffingNominalConfig"),
     (dict(vjp="kron"), "vjp"),
     (dict(model="exact"), "model"),
-    (dict(psi_output_bias=0.0, psi=NetworkConfig(init_std=0.0, learning_rate=5.0)), "singular"),
+    (dict(psi_output_bias=0.0, psi=NetworkConfig(init_std=0.0, learning_rate=5.0)), "positive definite"),
+    # C2 B_hat(t0) = -I: nonsingular, but not positive definite (Ass. 5.4)
+    (dict(psi_output_bias=-1.0, psi=NetworkConfig(init_std=0.0, learning_rate=5.0)), "positive definite"),
 ])
 def test_bad_config_is_rejected_naming_the_field(overrides, field):
     with pytest.raises(ConfigError, match=field):
-        DnnIsmController(dataclasses.replace(DnnIsmConfig(), **overrides))
+        DnnIsmController(dataclasses.replace(duffing_config(), **overrides))
 
 
 def test_ports_must_match_the_plant():
@@ -139,16 +163,24 @@ def test_ports_must_match_the_plant():
 
 
 def test_no_direct_feedthrough_at_all():
-    for cfg in (DnnIsmConfig(), dataclasses.replace(DnnIsmConfig(), model="oracle"), panda_sim_config()):
+    """Every output comes from state, except f_hat_now / B_hat_now (the model at the current x,
+    by design: feedthrough from x (and the oracle / known-model inputs), never from u_n)."""
+    now = ("f_hat_now", "B_hat_now")
+    for cfg in (duffing_config(), dataclasses.replace(duffing_config(), model="oracle"), panda_sim_config()):
         c = DnnIsmController(cfg)
-        assert not c.HasAnyDirectFeedthrough()
-        assert c.num_output_ports() == 18
+        assert c.num_output_ports() == len(c.core.layout.SIGNALS) + 4   # + weight_norms, signals, *_now
+        for j in range(c.num_output_ports()):
+            name = c.get_output_port(j).get_name()
+            for i in range(c.num_input_ports()):
+                inp = c.get_input_port(i).get_name()
+                expect = name in now and inp in ("x", "f_true", "B_true")
+                assert c.HasDirectFeedthrough(i, j) == expect, (name, inp)
 
 
 # ---------------------------------------------------------------------- structure
 @pytest.mark.parametrize("x0", [(0.0, 0.0), (0.5, -0.3)])
 def test_sigma_is_zero_at_t0_from_the_actual_state(x0):
-    diagram, c, logs = duffing_diagram(lambda: DnnIsmController(DnnIsmConfig()), x0=x0)
+    diagram, c, logs = duffing_diagram(lambda: DnnIsmController(duffing_config()), x0=x0)
     sim = simulate(diagram, 5 * TS)
     lg = get_logs(sim, logs)
     # a sink publishing at t_k reads the sample of t_{k-1}: column 1 is the sample of t0
@@ -157,7 +189,7 @@ def test_sigma_is_zero_at_t0_from_the_actual_state(x0):
 
 
 def test_core_equals_leafsystem():
-    cfg = dataclasses.replace(DnnIsmConfig(), supervisor=FAST_SUP)
+    cfg = dataclasses.replace(duffing_config(), supervisor=FAST_SUP)
     diagram, c, _ = duffing_diagram(lambda: DnnIsmController(cfg))
     sim = Simulator(diagram)
     ResetIntegratorFromFlags(sim, "runge_kutta2", TS).set_fixed_step_mode(True)
@@ -181,7 +213,7 @@ def test_core_equals_leafsystem():
 
 @pytest.mark.parametrize("variant", ["unit", "filtered_sign", "general", "unfused"])
 def test_composite_equals_modular_diagram(variant):
-    cfg = dataclasses.replace(DnnIsmConfig(), supervisor=FAST_SUP)
+    cfg = dataclasses.replace(duffing_config(), supervisor=FAST_SUP)
     if variant == "unfused":   # different depths (like the real-robot nets of §5.6): two workspaces
         cfg = dataclasses.replace(cfg, psi=NetworkConfig(hidden=[8, 8, 8], learning_rate=5.0))
         assert DnnIsmController(cfg).core.fused is None
@@ -205,7 +237,7 @@ def test_composite_equals_modular_diagram(variant):
 
 
 def test_fused_and_separate_paths_agree():
-    cfg = dataclasses.replace(DnnIsmConfig(), supervisor=FAST_SUP)
+    cfg = dataclasses.replace(duffing_config(), supervisor=FAST_SUP)
     c1, c2 = DnnIsmCore(cfg), DnnIsmCore(cfg, fuse=False)
     assert c1.fused is not None and c2.fused is None
     l1, l2 = duffing_core_loop(c1, 0.4), duffing_core_loop(c2, 0.4)
@@ -218,7 +250,7 @@ def test_fused_and_separate_paths_agree():
 
 
 def test_explicit_lambda_mode_equals_backprop():
-    cfg = DnnIsmConfig()
+    cfg = duffing_config()
     l1 = duffing_core_loop(DnnIsmCore(cfg), 0.01)
     l2 = duffing_core_loop(DnnIsmCore(dataclasses.replace(cfg, vjp="explicit")), 0.01)
     np.testing.assert_allclose(l1["sig"], l2["sig"], atol=1e-12)
@@ -226,8 +258,9 @@ def test_explicit_lambda_mode_equals_backprop():
 
 # ---------------------------------------------------------------------- behaviour
 def test_weights_frozen_after_t1_and_gain_monotone_capped():
-    cfg = dataclasses.replace(DnnIsmConfig(), supervisor=FAST_SUP,
-                              gain=GainConfig(rho1=0.11, rho2=0.01, rho1_bar=0.13, rho2_bar=0.012, a1=5.0, a2=5.0))
+    cfg = dataclasses.replace(duffing_config(), supervisor=FAST_SUP,
+                              gain=GainConfig(rho1=0.11, rho2=0.01, rho1_bar=0.13, rho2_bar=0.012, a1=5.0, a2=5.0,
+                                                              gamma_hi=1.0))
     core = DnnIsmCore(cfg)
     log = duffing_core_loop(core, 2.0)
     L = core.layout
@@ -249,7 +282,7 @@ def test_weights_frozen_after_t1_and_gain_monotone_capped():
 
 def test_projection_keeps_every_block_in_its_ball():
     tight = NetworkConfig(learning_rate=200.0, bound=1.5)
-    cfg = dataclasses.replace(DnnIsmConfig(), phi=tight, psi=dataclasses.replace(tight, bound=1.6),
+    cfg = dataclasses.replace(duffing_config(), phi=tight, psi=dataclasses.replace(tight, bound=1.6),
                               supervisor=SupervisorConfig(enabled=False))
     core = DnnIsmCore(cfg)
     log = duffing_core_loop(core, 1.0)
@@ -266,7 +299,7 @@ def test_projection_keeps_every_block_in_its_ball():
 
 
 def test_oracle_ism_stays_in_the_discretisation_band():
-    cfg = dataclasses.replace(DnnIsmConfig(), model="oracle")
+    cfg = dataclasses.replace(duffing_config(), model="oracle")
     diagram, c, logs = duffing_diagram(lambda: DnnIsmController(cfg), oracle=True)
     lg = get_logs(simulate(diagram, 1.0), logs)
     sig, rho = lg["sigma"][0], lg["rho"][0]
@@ -278,7 +311,7 @@ def test_oracle_ism_stays_in_the_discretisation_band():
 
 def test_set_point_jump_leaves_sigma_continuous():
     ref = piecewise_constant_source([0.0, 0.2], [[1.25, 0.0], [-0.25, 0.0]])
-    diagram, c, logs = duffing_diagram(lambda: DnnIsmController(DnnIsmConfig()), ref=ref)
+    diagram, c, logs = duffing_diagram(lambda: DnnIsmController(duffing_config()), ref=ref)
     lg = get_logs(simulate(diagram, 0.4), logs)
     sig = lg["sigma"][0]
     # the literal (5.43) with x*' = 0 would jump by -C dx* = 1.5 at t = 0.2 s
@@ -289,7 +322,7 @@ def test_set_point_jump_leaves_sigma_continuous():
 
 @pytest.mark.filterwarnings("ignore:invalid value encountered")
 def test_nan_stops_the_run_with_name_and_time():
-    cfg = DnnIsmConfig()
+    cfg = duffing_config()
     b = DiagramBuilder()
     c = b.AddNamedSystem("ctrl", DnnIsmController(cfg, name="ctrl"))
     x = b.AddSystem(ConstantVectorSource(np.array([np.nan, 0.0])))
@@ -311,7 +344,7 @@ def test_nan_stops_the_run_with_name_and_time():
 
 
 def test_determinism_two_runs_context_copy_and_reset():
-    cfg = dataclasses.replace(DnnIsmConfig(), supervisor=FAST_SUP)
+    cfg = dataclasses.replace(duffing_config(), supervisor=FAST_SUP)
     d1, c1, l1 = duffing_diagram(lambda: DnnIsmController(cfg))
     d2, c2, l2 = duffing_diagram(lambda: DnnIsmController(cfg))
     a, b = get_logs(simulate(d1, 0.3), l1), get_logs(simulate(d2, 0.3), l2)
@@ -332,7 +365,7 @@ def test_determinism_two_runs_context_copy_and_reset():
 
 
 def test_frozen_weights_option():
-    cfg = dataclasses.replace(DnnIsmConfig(), adapt_weights=False, supervisor=SupervisorConfig(enabled=False))
+    cfg = dataclasses.replace(duffing_config(), adapt_weights=False, supervisor=SupervisorConfig(enabled=False))
     core = DnnIsmCore(cfg)
     log = duffing_core_loop(core, 0.05)
     for _, th, _ in log["theta"]:
@@ -394,7 +427,8 @@ def test_generic_plant_class_n3_m1_callable_f1():
     Bf = lambda x: 2.0 + 0.5 * np.cos(x[0])                          # noqa: E731
     base = DnnIsmConfig(num_states=3, num_inputs=1, sliding=SlidingConfig(C1=[[1.0, 2.0]], f1="callable"),
                         nominal=FeedbackLinearizingNominalConfig(Kp=[[1.0, 3.0]], Kd=[[3.0]]),
-                        gain=GainConfig(rho1=0.3, rho2=0.05, gamma_hi=2.5), supervisor=SupervisorConfig(enabled=False))
+                        gain=GainConfig(rho1=0.3, rho2=0.05, gamma_hi=2.5), supervisor=SupervisorConfig(enabled=False),
+                        phi=NetworkConfig(learning_rate=10.0), psi=NetworkConfig(learning_rate=5.0))
     for model in ("oracle", "dnn"):
         core = DnnIsmCore(dataclasses.replace(base, model=model), known_f1=f1)
         s = core.initial_state()
@@ -423,7 +457,7 @@ def test_signal_selector_picks_and_splits_named_signals():
     from dnnism_drake.control.dnn_ism import DnnIsmController, add_signal_selector, split_selected_signals
 
     b = DiagramBuilder()
-    ctrl = b.AddSystem(DnnIsmController())
+    ctrl = b.AddSystem(DnnIsmController(duffing_config()))
     names = ("rho", "sigma", "rho_hat")
     sel = add_signal_selector(b, ctrl, names)
     D = sel.D()

@@ -173,6 +173,6 @@ def test_estimator_config_errors():
     with pytest.raises(ConfigError, match="layer_learning_rates"):
         NetworkConfig(layer_learning_rates=[1.0]).validate()
     with pytest.raises(ConfigError, match="kind"):
-        DnnEstimator(kind="bias")
+        DnnEstimator(NetworkConfig(learning_rate=1.0), kind="bias")
     with pytest.raises(ConfigError, match="period"):
-        DnnEstimator(period=-1.0)
+        DnnEstimator(NetworkConfig(learning_rate=1.0), period=-1.0)

@@ -69,7 +69,7 @@ def test_supervisor_and_gain_blocks():
     Ts = 1e-3
     b = DiagramBuilder()
     sup = b.AddSystem(PhaseSupervisor(SupervisorConfig(t_arm=0.01, t_dwell=0.005), num_inputs=2, period=Ts))
-    gain = b.AddSystem(DiscontinuousGain(GainConfig(rho1=0.2, rho2=0.1), C2=np.eye(2), period=Ts))
+    gain = b.AddSystem(DiscontinuousGain(GainConfig(rho1=0.2, rho2=0.1, gamma_hi=1.0), C2=np.eye(2), period=Ts))
     sigma = b.AddSystem(ConstantVectorSource(np.array([1e-4, 0.0])))
     un = b.AddSystem(ConstantVectorSource(np.array([3.0, 4.0])))
     b.Connect(sigma.get_output_port(), sup.GetInputPort("sigma"))
@@ -98,7 +98,7 @@ def test_supervisor_and_gain_blocks():
                                        (dict(gamma_hi=-1.0), "gamma_hi"), (dict(rho1_bar=0.05), "caps")])
 def test_gain_config_errors(kw, field):
     with pytest.raises(ConfigError, match=field):
-        GainConfig(**kw).validate()
+        GainConfig(**{**dict(rho1=0.1, rho2=0.01, gamma_hi=1.0), **kw}).validate()
 
 
 def test_supervisor_config_errors():

@@ -104,7 +104,7 @@ def test_nominal_blocks_match_numerics():
     rng = np.random.default_rng(6)
     x, xr, xdr = rng.normal(size=14), rng.normal(size=14), rng.normal(size=14)
     f2, B = rng.normal(size=7), np.eye(7) + 0.2 * rng.normal(size=(7, 7))
-    cfg = FeedbackLinearizingNominalConfig()
+    cfg = FeedbackLinearizingNominalConfig(kp=5.0, kd=5.0)
     y = _eval(FeedbackLinearizingNominal(cfg), dict(x=x, x_ref=xr, xdot_ref=xdr, f_hat=f2,
                                                     B_hat=B.reshape(-1, order="F")))
     ref = feedback_linearizing_nominal(f2, B, x - xr, xdr[7:], cfg.gain_matrix(14, 7), PseudoInverseSolver(7))
@@ -117,7 +117,7 @@ def test_nominal_config_errors():
     with pytest.raises(ConfigError, match="kp"):
         FeedbackLinearizingNominalConfig(kp=0.0).validate()
     with pytest.raises(ConfigError, match="inverse"):
-        FeedbackLinearizingNominalConfig(inverse="qr").validate()
+        FeedbackLinearizingNominalConfig(kp=1.0, kd=1.0, inverse="qr").validate()
     with pytest.raises(ConfigError, match="Kp"):
         FeedbackLinearizingNominalConfig(Kp=[[1.0, 2.0]]).gain_matrix(14, 7)
     with pytest.raises(ConfigError, match="eps_den"):

@@ -172,3 +172,46 @@ def test_isv_config_errors():
         IntegralSlidingVariable(SlidingConfig(f1="callable"))
     with pytest.raises(ConfigError, match="num_inputs"):
         IntegralSlidingVariable(num_states=2, num_inputs=2)
+
+
+def test_observer_form_7_10_equals_the_literal_transient_integral():
+    """form='observer': sigma = sigma0 - z with sigma0 = C (x - x_hat) (7.5) and the literal z of
+    (7.10), Euler-integrated here from z(t0) = sigma0(t0), for time-varying inputs."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import LogVectorOutput, Sine
+
+    from dnnism_drake.control.sliding import IntegralSlidingVariable
+    from dnnism_drake.control.sliding_math import SlidingConfig
+
+    n, m, Ts = 4, 2, 1e-3
+    C1, C2 = [[1.0, 0.5], [-0.2, 2.0]], [[1.5, 0.1], [0.1, 0.8]]
+    blk = IntegralSlidingVariable(SlidingConfig(C1=C1, C2=C2, form="observer"), num_states=n, num_inputs=m, period=Ts)
+    b = DiagramBuilder()
+    s = b.AddSystem(blk)
+    rng = np.random.default_rng(3)
+    sources = {}
+    for name, size in (("x", n), ("x_hat", n), ("f_hat", n), ("d", n), ("B_x", m * m), ("B_xhat", m * m),
+                       ("u", m), ("v_n", m)):
+        amp, w, ph = rng.uniform(0.2, 1.0, size), rng.uniform(1.0, 9.0, size), rng.uniform(0, 6, size)
+        src = b.AddSystem(Sine(amp, w, ph))
+        b.Connect(src.get_output_port(0), s.GetInputPort(name))
+        sources[name] = (amp, w, ph)
+    log = LogVectorOutput(s.GetOutputPort("sigma"), b, Ts)
+    sim = Simulator(b.Build())
+    sim.AdvanceTo(200 * Ts)
+    sig = log.FindLog(sim.get_context()).data().T
+    val = lambda name, t: sources[name][0] * np.sin(sources[name][1] * t + sources[name][2])   # noqa: E731
+    C1, C2 = np.array(C1), np.array(C2)
+    C = np.hstack([C1, C2])
+    z = None
+    for k in range(sig.shape[0]):
+        t = k * Ts
+        x, xh, f, d = (val(nm, t) for nm in ("x", "x_hat", "f_hat", "d"))
+        Bx, Bxh = (val(nm, t).reshape(m, m, order="F") for nm in ("B_x", "B_xhat"))
+        sigma0 = C @ (x - xh)
+        if z is None:
+            z = sigma0.copy()                                         # z(t0) = sigma0(t0) (here x_hat(t0) != x(t0))
+        np.testing.assert_allclose(sig[k], sigma0 - z, rtol=1e-9, atol=1e-12)
+        z = z + Ts * (C1 @ (f[:2] - d[:2]) + C2 @ (f[2:] - d[2:] + (Bx - Bxh) @ val("u", t) - Bxh @ val("v_n", t)))
+    assert np.max(np.abs(sig)) > 1e-3

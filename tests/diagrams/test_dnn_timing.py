@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from diagrams import dnn_timing as T
+from dnnism_drake.diagrams import dnn_timing as T
 from dnnism_drake.experiments import Results
 
 
@@ -36,13 +36,17 @@ def test_short_run_writes_metrics_and_plot(tmp_path):
     cfg = T.DnnTimingConfig(duration=0.002, warmup=2)
     res = Results(tmp_path)
     m = T.run(cfg, res, progress=False)
-    for key in ("median_us_deep_explicit", "median_us_shallow_explicit",
-                "median_us_deep_backprop", "median_us_shallow_backprop"):
-        assert m[key] > 0
     assert m["num_rounds"] == 20
     assert (tmp_path / "fig5_2_update_times.png").is_file()
     data = np.load(tmp_path / "update_times_us.npz")
     assert data["psi_deep_explicit"].shape == (20,)
+    # the reported medians are those of the saved samples (the timings themselves are not
+    # asserted: performance is measured by benchmarks/ and the slow A5 test)
+    for design in ("deep", "shallow"):
+        for method in ("explicit", "backprop"):
+            key = f"{design}_{method}"
+            per_round = sum(data[f"{net}_{key}"] for net in ("phi", "psi"))
+            assert m[f"median_us_{key}"] == pytest.approx(float(np.median(per_round)), rel=1e-12), key
 
 
 def test_bad_config_is_rejected():

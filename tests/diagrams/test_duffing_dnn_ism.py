@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from diagrams import duffing_dnn_ism as D
+from dnnism_drake.diagrams import duffing_dnn_ism as D
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Results, find_experiment, load_config
 
@@ -23,7 +23,7 @@ def test_registered_and_config_loads():
     ("integrator: rk4", "integrator"),
     ("reference_times: [0.0, 20.0, 10.0]\nreference_values: [[1, 0], [0, 0], [1, 0]]", "times"),
     ("controller: {num_states: 14, num_inputs: 7}", "num_inputs"),
-    ("controller: {num_states: 4, num_inputs: 2, nominal: !FeedbackLinearizingNominalConfig {}}", "n = 2, m = 1"),
+    ("controller: {num_states: 4, num_inputs: 2, nominal: !FeedbackLinearizingNominalConfig {kp: 5.0, kd: 5.0}}", "n = 2, m = 1"),
     ("controller: {phi: {learning_rate: 0.0}}", "learning_rate"),
 ])
 def test_bad_configs(yaml, field):
@@ -63,8 +63,8 @@ def test_full_run_meets_A1(tmp_path):
 
 def test_fig_5_4_overlay_in_duffing_smc(tmp_path):
     """duffing-smc overlays the DNN-ISM curve and reports dnn_ism_max_abs_sigma_15_20."""
-    from diagrams.duffing_smc import DuffingSmcConfig
-    from diagrams.duffing_smc import run as run_smc
+    from dnnism_drake.diagrams.duffing_smc import DuffingSmcConfig
+    from dnnism_drake.diagrams.duffing_smc import run as run_smc
 
     cfg = DuffingSmcConfig(duration=0.3, rhos=[0.5], window=[0.1, 0.3])
     m = run_smc(cfg, Results(tmp_path), progress=False)
@@ -81,9 +81,25 @@ def test_fig_5_4_overlay_in_duffing_smc(tmp_path):
 @pytest.mark.slow
 def test_fig_5_4_dnn_ism_below_every_smc(tmp_path):
     """A2, last item: the DNN-ISM max |sigma| on [15, 20] is below every SMC max on [6, 20]."""
-    from diagrams.duffing_smc import DuffingSmcConfig
-    from diagrams.duffing_smc import run as run_smc
+    from dnnism_drake.diagrams.duffing_smc import DuffingSmcConfig
+    from dnnism_drake.diagrams.duffing_smc import run as run_smc
 
     m = run_smc(DuffingSmcConfig(), Results(tmp_path), progress=False)
     assert m["dnn_ism_below_every_smc"] is True
     assert m["dnn_ism_max_abs_sigma_15_20"] <= 1e-2
+
+
+def test_slow_log_is_on_the_sample_times():
+    """Every ``save_every``-th logged sample holds the full-rate sample of its own time t_slow
+    (the library's re-timing; the earlier t − save_every·Ts + Ts was 0.8 ms off)."""
+    from dnnism_drake.control.dnn_ism_math import duffing_config
+
+    cfg = dataclasses.replace(D.DuffingDnnIsmConfig(controller=duffing_config()), duration=0.2)
+    run = D.simulate(cfg)
+    Ts = cfg.controller.period
+    idx = np.rint(run.t_slow / Ts).astype(int)
+    np.testing.assert_allclose(run.t_slow, idx * Ts, atol=1e-12)
+    ok = idx < run.t.size
+    assert ok.sum() > 10
+    for name in ("u", "sigma"):
+        np.testing.assert_array_equal(run.slow[name][ok], run.sig[name][idx[ok]])

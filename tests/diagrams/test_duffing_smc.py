@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from diagrams.duffing_smc import (EXPERIMENT, DuffingSmcConfig, metric_window, run, simulate_smc,
+from dnnism_drake.diagrams.duffing_smc import (EXPERIMENT, DuffingSmcConfig, metric_window, run, simulate_smc,
                                   sliding_gain_bound)
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Results, apply_overrides, dump_config, load_config
@@ -129,7 +129,7 @@ def test_full_fig_5_4_reproduction(tmp_path):
 def test_an_extra_curve_can_be_overlaid(tmp_path):
     """The hook for the DNN-ISM overlay: any sampled controller through simulate(), its log in
     report(extra=...) and its own metric window."""
-    from diagrams.duffing_smc import report, run_metrics, simulate
+    from dnnism_drake.diagrams.duffing_smc import report, run_metrics, simulate
     from dnnism_drake.control.smc import SmcBaseline
 
     cfg = DuffingSmcConfig(duration=0.3, rhos=[0.5], window=[0.1, 0.3])

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from diagrams import panda_hardware_emulation as H
+from dnnism_drake.diagrams import panda_hardware_emulation as H
 from dnnism_drake.experiments import Results
 from dnnism_drake.plants.panda import TAU_MAX
 
@@ -28,10 +28,19 @@ def test_controller_is_the_section_5_6_one():
 
 
 def test_no_divergence_and_sigma_starts_at_zero(short_run):
+    """sigma(t0) = 0 exactly (w(t0) = C x(t0), (5.20)), although the run starts off the
+    reference: q(0) = q*(0) but q̇(0) = 0 != q̇*(0), so the conventional C (x - x*) is not 0."""
     _, m, out = short_run
     assert m["diverged"] is False and m["diverged_unfiltered"] is False
-    sig = np.load(out / "filtered.npz")["sigma"]
-    assert sig.shape[1] == 7
+    for name in ("filtered", "unfiltered"):
+        z = np.load(out / f"{name}.npz")
+        t, sig = z["t"], z["sigma"]
+        assert sig.shape[1] == 7 and t[0] == 0.0 and z["t_x"][0] == 0.0
+        x0, x_ref0 = z["x"][0], np.concatenate([z["q_ref"][0], z["qd_ref"][0]])
+        sigma0_t0 = (x0[:7] - x_ref0[:7]) + (x0[7:] - x_ref0[7:])          # C1 = C2 = I
+        assert np.linalg.norm(sigma0_t0) > 1.0, sigma0_t0                  # off the reference at t0
+        assert np.all(sig[0] == 0.0), sig[0]                               # yet sigma(t0) = 0
+        assert t[1] == pytest.approx(1 / 800) and np.linalg.norm(sig[1]) != 0.0   # and it evolves
 
 
 def test_the_filter_bounds_the_torque_rate(short_run):

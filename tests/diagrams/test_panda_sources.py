@@ -1,4 +1,4 @@
-"""The Chapter 5 Panda references and disturbance (diagrams/_ch5_panda.py)."""
+"""The Chapter 5 Panda references and disturbance (dnnism_drake.plants.panda.references) and their Drake sources."""
 
 import math
 
@@ -7,14 +7,19 @@ import numpy as np
 from dnnism_drake.plants.panda.disturbance import add_disturbance_injection
 import pytest
 
-from diagrams import _ch5_panda as C
+from dnnism_drake.analysis.metrics import window_max_norm, window_mean, window_rms_norm
+from dnnism_drake.control.sources import add_reference_source, add_trajectory_source
+from dnnism_drake.plants.panda.references import (
+    PandaDisturbanceConfig, PandaHardwareReferenceConfig, PandaSimReferenceConfig,
+    panda_disturbance, panda_hardware_reference, panda_sim_reference, reference_limit_margin
+)
 
 T = np.linspace(0.0, 15.0, 301)
 
 
 def test_sim_reference_matches_the_printed_formulas():
     a1, a2, a4, a6, a7 = math.pi / 2, -math.pi / 4, -5 * math.pi / 6, math.pi / 2, -math.pi / 4
-    q, qd, qdd = C.panda_sim_reference().evaluate(T)
+    q, qd, qdd = panda_sim_reference().evaluate(T)
     z = np.zeros_like(T)
     q_exp = np.stack([a1 + np.sin(T), a2 + 0.1 * np.cos(T), 0.1 * np.sin(2 * T), a4 + z, z,
                       a6 + np.cos(2 * T), a7 + z], axis=1)
@@ -25,8 +30,8 @@ def test_sim_reference_matches_the_printed_formulas():
     np.testing.assert_allclose(qdd, qdd_exp, atol=1e-13)
 
 
-@pytest.mark.parametrize("traj", [C.panda_sim_reference(), C.panda_hardware_reference(),
-                                  C.panda_disturbance()])
+@pytest.mark.parametrize("traj", [panda_sim_reference(), panda_hardware_reference(),
+                                  panda_disturbance()])
 def test_derivatives_are_the_analytic_ones(traj):
     h = 1e-6
     y_p, yd_p, _ = traj.evaluate(T + h)
@@ -38,33 +43,33 @@ def test_derivatives_are_the_analytic_ones(traj):
 
 def test_hardware_reference_and_disturbance_values():
     t = 0.37
-    q = C.panda_hardware_reference().value(t)
+    q = panda_hardware_reference().value(t)
     exp = [math.pi / 2, -math.pi / 4, 0.0, -3 * math.pi / 4 + 0.3 * math.sin(0.2 * math.pi * t),
            0.2 * math.sin(3 * math.pi * t), math.pi / 2 + 0.2 * math.sin(0.4 * math.pi * t),
            0.2 * math.sin(math.pi * t)]
     np.testing.assert_allclose(q, exp, atol=1e-15)
-    h = C.panda_disturbance().value(t)
+    h = panda_disturbance().value(t)
     exp_h = [0.1 * math.sin(5 * t), 0.05 + 0.05 * math.cos(8 * t), 0.2, 0.0, 0.075 * math.sin(2 * t),
              0.0, 0.01 * math.cos(10 * t)]
     np.testing.assert_allclose(h, exp_h, atol=1e-15)
-    np.testing.assert_allclose(C.panda_disturbance(0.0).value(t), 0.0)
+    np.testing.assert_allclose(panda_disturbance(0.0).value(t), 0.0)
 
 
 def test_default_references_stay_inside_table_c1_and_the_literal_a6_does_not():
-    assert C.reference_limit_margin(C.panda_sim_reference(), 15.0) > 0.05
-    assert C.reference_limit_margin(C.panda_hardware_reference(), 60.0) > 0.05
+    assert reference_limit_margin(panda_sim_reference(), 15.0) > 0.05
+    assert reference_limit_margin(panda_hardware_reference(), 60.0) > 0.05
     # the literal OCR reading a6 = π/4 dips below joint 6's lower limit (spec-ch5 P19)
-    assert C.reference_limit_margin(C.panda_sim_reference(a6=math.pi / 4), 15.0) < -0.1
+    assert reference_limit_margin(panda_sim_reference(a6=math.pi / 4), 15.0) < -0.1
 
 
 def test_drake_sources_equal_the_numpy_trajectories():
     from pydrake.systems.framework import DiagramBuilder
 
-    traj = C.panda_sim_reference()
-    dist = C.panda_disturbance()
+    traj = panda_sim_reference()
+    dist = panda_disturbance()
     b = DiagramBuilder()
-    xr, xdr = C.add_reference_source(b, traj)
-    h, hd, _ = C.add_trajectory_source(b, dist, "h")
+    xr, xdr = add_reference_source(b, traj)
+    h, hd, _ = add_trajectory_source(b, dist, "h")
     b.ExportOutput(xr, "xr")
     b.ExportOutput(xdr, "xdr")
     b.ExportOutput(h, "h")
@@ -81,21 +86,21 @@ def test_drake_sources_equal_the_numpy_trajectories():
 def test_windows_outside_a_short_run_are_none():
     t = np.linspace(0.0, 3.0, 301)
     y = np.ones((301, 2))
-    assert C.window_mean(t, y[:, 0], 5.0, 15.0, duration=3.0) is None
-    assert C.window_max_norm(t, y, 2.0, duration=3.0) == pytest.approx(math.sqrt(2))
-    assert C.window_max_norm(t, y, 5.0, duration=3.0) is None
-    assert C.window_rms_norm(t, y, 1.0, 2.0, duration=3.0) == pytest.approx(math.sqrt(2))
+    assert window_mean(t, y[:, 0], 5.0, 15.0, duration=3.0) is None
+    assert window_max_norm(t, y, 2.0, duration=3.0) == pytest.approx(math.sqrt(2))
+    assert window_max_norm(t, y, 5.0, duration=3.0) is None
+    assert window_rms_norm(t, y, 1.0, 2.0, duration=3.0) == pytest.approx(math.sqrt(2))
 
 
 def test_configs_validate():
     from dnnism_drake.errors import ConfigError
 
     with pytest.raises(ConfigError, match="injection"):
-        C.PandaDisturbanceConfig(injection="force").validate()
+        PandaDisturbanceConfig(injection="force").validate()
     with pytest.raises(ConfigError, match="a4"):
-        C.PandaSimReferenceConfig(a4=float("inf")).validate()
+        PandaSimReferenceConfig(a4=float("inf")).validate()
     with pytest.raises(ConfigError, match="q5_frequency"):
-        C.PandaHardwareReferenceConfig(q5_frequency=-1.0).validate()
+        PandaHardwareReferenceConfig(q5_frequency=-1.0).validate()
 
 
 @pytest.mark.parametrize("reflected_inertia", [True, False])
@@ -149,7 +154,7 @@ def test_experiment_configs_round_trip_through_yaml(module):
 
     from dnnism_drake.experiments import apply_overrides, dump_config, load_config
 
-    exp = importlib.import_module(f"diagrams.{module}").EXPERIMENT
+    exp = importlib.import_module(f"dnnism_drake.diagrams.{module}").EXPERIMENT
     cfg = exp.config_type()
     text = dump_config(cfg)
     again = load_config(exp.config_type, data=text)

@@ -13,7 +13,7 @@ import pytest
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Results, apply_overrides, dump_config, find_experiment, load_config
 
-from diagrams.panda_station import EXPERIMENT, PandaStationConfig, run
+from dnnism_drake.diagrams.panda_station import EXPERIMENT, PandaStationConfig, run
 
 
 def short_config(**kw):
@@ -45,7 +45,8 @@ def test_metrics(station_run):
     assert m["fk_configurations"] >= 20
     assert 0 < m["mass_matrix_min_eig"] < m["mass_matrix_max_eig"]
     assert m["inv_mass_matrix_max_eig"] == pytest.approx(1.0 / m["mass_matrix_min_eig"], rel=1e-9)
-    assert m["render_ms_color"] > 0 and m["render_ms_depth"] > 0
+    # render times are reported, not asserted (performance: benchmarks/); all three were measured
+    assert all(math.isfinite(m[k]) for k in ("render_ms_color", "render_ms_depth", "render_ms_label"))
     # The IDC runs on the same model: the hold at q_ready is exact up to integration error.
     assert m["max_abs_q_err_rad"] < 1e-6
     assert m["max_abs_tau_nm"] > 1.0   # it does cancel gravity (on, not compensated by the station)
@@ -58,9 +59,10 @@ def test_files(station_run):
     from PIL import Image
 
     _, out = station_run
-    for name in ("camera_color.png", "camera_depth.png", "camera_label.png", "camera_depth_colormap.png",
-                 "replay.html", "q_error.png", "timeseries.npz"):
-        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    for name in ("camera_color.png", "camera_depth.png", "camera_label.png", "camera_depth_colormap.png"):
+        assert np.asarray(Image.open(out / name)).shape[:2] == (120, 160), name   # the camera's frame
+    assert (out / "q_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "MeshCat.Viewer" in (out / "replay.html").read_text(encoding="utf-8")
     color = np.asarray(Image.open(out / "camera_color.png"))
     assert color.shape == (120, 160, 3) and color.std() > 10
     depth = np.asarray(Image.open(out / "camera_depth.png"))

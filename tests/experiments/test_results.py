@@ -26,7 +26,11 @@ def test_results_writes_metrics_timeseries_and_figures(tmp_path):
     fig = Figure()
     fig.add_subplot().plot([0, 1], [0, 1])
     p = res.save_figure(fig, "line")
-    assert p.is_file() and p.stat().st_size > 0 and res.figures == [p]
+    assert res.figures == [p] and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    import matplotlib.image
+
+    rgb = matplotlib.image.imread(p)[..., :3]
+    assert (rgb > 0.9).all(axis=-1).mean() > 0.5 and (rgb < 0.5).any()   # white page, a drawn line and axes
     with pytest.raises(ConfigError, match="not a run folder"):
         load_metrics(tmp_path / "missing")
 

@@ -254,19 +254,22 @@ def test_one_renderer_per_scene_graph():
     assert np.isfinite(d2).any()
 
 
-def test_measure_render_ms(scene):
+def test_measure_render_ms_reports_every_image_type_and_checks_repeats(scene):
+    """The timings themselves are not asserted (performance is measured by benchmarks/);
+    the function must time the three image types of a camera with labels and reject repeats < 1."""
     timing = measure_render_ms(scene["camera"], scene["context"], repeats=2)
-    for key in ("first_frame_ms", "color_ms", "depth_ms", "label_ms"):
-        assert timing[key] > 0.0 and math.isfinite(timing[key])
-    print(f"\n160x120 render ms: {timing}")
+    assert set(timing) == {"first_frame_ms", "color_ms", "depth_ms", "label_ms"}
+    assert all(math.isfinite(v) for v in timing.values()), timing   # NaN would mean "no label image"
+    with pytest.raises(ConfigError, match="repeats=0"):
+        measure_render_ms(scene["camera"], scene["context"], repeats=0)
 
 
 def test_save_images_round_trip(scene, tmp_path):
     from PIL import Image
 
     paths = save_images(tmp_path, scene["images"])
-    for key in ("color", "depth", "depth_colormap", "label"):
-        assert paths[key].is_file() and paths[key].stat().st_size > 0
+    for key in ("color", "depth", "depth_colormap", "label"):   # every file is an image of the frame's size
+        assert np.asarray(Image.open(paths[key])).shape[:2] == (120, 160), key
     depth_png = np.asarray(Image.open(paths["depth"]))
     assert depth_png.dtype == np.uint16 and depth_png.shape == (120, 160)
     np.testing.assert_array_equal(depth_png, camera_math.depth_to_uint16_mm(scene["images"]["depth"],

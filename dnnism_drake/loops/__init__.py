@@ -1,0 +1,73 @@
+"""Closed loops for any plant: build, simulate with progress, logs on the sample times, replay.
+
+The experiment kit of the library (what every Chapter 5 experiment is built from):
+
+* builders (:mod:`.builders`): :func:`build_dnn_ism_loop` (any Drake plant + a
+  DnnIsmController + any reference of :mod:`dnnism_drake.control.sources`),
+  :func:`build_panda_dnn_ism`, :func:`build_panda_idc` (the computed-torque baseline),
+  :func:`make_control_plant`, the :class:`Loop` they return;
+* simulation (:mod:`.simulation`): :class:`SimulationConfig`, :func:`simulate_loop` ->
+  :class:`LoopRun`, :func:`make_simulator`, :func:`time_loop`, :func:`diverged`,
+  :func:`save_run`;
+* logs (:mod:`.logs`): :func:`add_controller_loggers`, :func:`log_sampled_output` ->
+  :class:`ControllerLog`, whose ``read`` returns a sampled controller's outputs on THEIR
+  sample times t_k (Drake publishes before the update of the same time, so a raw log is one
+  sample late; the library re-times it once);
+* replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
+  :func:`replay_frame_period`.
+
+The Chapter 5 Panda loop with a reference of your own::
+
+    import numpy as np
+    from pydrake.trajectories import PiecewisePolynomial
+    from dnnism_drake.control.dnn_ism_math import panda_sim_config
+    from dnnism_drake.loops import SimulationConfig, build_panda_dnn_ism, simulate_loop
+    from dnnism_drake.plants.panda import PandaConfig, Q_READY
+    from dnnism_drake.plants.panda.references import panda_disturbance
+
+    knots = np.stack([Q_READY, Q_READY + 0.3, Q_READY], axis=1)
+    q_star = PiecewisePolynomial.CubicWithContinuousSecondDerivatives([0, 2, 4], knots,
+                                                                      np.zeros(7), np.zeros(7))
+    loop = build_panda_dnn_ism(panda_sim_config(), PandaConfig(effort_limits=False,
+                               collision_geometry=False), q_star, disturbance=panda_disturbance())
+    run = simulate_loop(loop, 4.0, SimulationConfig(), progress=True)
+    print(run.q_err_norm.max(), np.abs(run.sig["sigma"]).max())
+"""
+
+from dnnism_drake.loops.builders import (Loop, build_dnn_ism_loop, build_panda_dnn_ism, build_panda_idc,
+                                         make_control_plant, set_plant_state)
+from dnnism_drake.loops.logs import (FULL_RATE_SIGNALS, ControllerLog, add_controller_loggers,
+                                     log_sampled_output, sample_times)
+from dnnism_drake.loops.replay import (REPLAY_CAMERA_POSITION, REPLAY_CAMERA_TARGET, add_loop_replay,
+                                       replay_frame_period, save_loop_replay)
+from dnnism_drake.loops.simulation import (INTEGRATORS, LoopRun, SimulationConfig, collect_run, diverged,
+                                           initial_state, make_simulator, save_run, simulate_loop, time_loop)
+
+__all__ = [
+    "FULL_RATE_SIGNALS",
+    "INTEGRATORS",
+    "REPLAY_CAMERA_POSITION",
+    "REPLAY_CAMERA_TARGET",
+    "ControllerLog",
+    "Loop",
+    "LoopRun",
+    "SimulationConfig",
+    "add_controller_loggers",
+    "add_loop_replay",
+    "build_dnn_ism_loop",
+    "build_panda_dnn_ism",
+    "build_panda_idc",
+    "collect_run",
+    "diverged",
+    "initial_state",
+    "log_sampled_output",
+    "make_control_plant",
+    "make_simulator",
+    "replay_frame_period",
+    "sample_times",
+    "save_loop_replay",
+    "save_run",
+    "set_plant_state",
+    "simulate_loop",
+    "time_loop",
+]

@@ -1,0 +1,204 @@
+"""Mutation check: break each law on purpose in a scratch copy and show which default tests catch it.
+
+Usage (from the repository root, with the project's interpreter)::
+
+    .venv/bin/python tools/mutation_check.py                 # every mutation, tests/control + tests/networks
+    .venv/bin/python tools/mutation_check.py --only psi_cotangent_transposed --tests tests/control
+    .venv/bin/python tools/mutation_check.py --list          # the mutations and where they apply
+
+Each mutation is one exact edit of one source line (``old`` must occur exactly once: a default
+test, tests/test_mutation_check.py, keeps the table from going stale when the code moves). For
+each, the tree tracked by git (plus untracked, not ignored files) is copied to a temporary
+folder, the edit is applied there, and pytest runs the default (not slow) tests of ``--tests``
+with that copy first on ``sys.path``. A mutation SURVIVES when no test fails; the script exits
+1 if any survives. The result is a Markdown table: mutation -> the first failing tests.
+
+Add a mutation here for every law you write (CONTRIBUTING, "Tests that can fail").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Mutation:
+    name: str
+    law: str
+    path: str
+    old: str
+    new: str
+
+
+MUTATIONS = [
+    Mutation("phi_law_sign", "sign of the Phi_hat weight law (5.45)-(5.47)",
+             "dnnism_drake/control/estimator_math.py",
+             "        else:\n            out[:] = g2\n        return out",
+             "        else:\n            out[:] = -g2\n        return out"),
+    Mutation("psi_law_sign", "sign of the Psi_hat weight law (5.48)-(5.49)",
+             "dnnism_drake/control/estimator_math.py",
+             "        np.multiply.outer(u_n, g2, out=out)\n        return out",
+             "        np.multiply.outer(u_n, g2, out=out)\n        np.negative(out, out=out)\n        return out"),
+    Mutation("psi_cotangent_transposed", "Psi_hat cotangent kron(g, u_n) for kron(u_n, g)",
+             "dnnism_drake/control/estimator_math.py",
+             "        np.multiply.outer(u_n, g2, out=out)",
+             "        np.multiply.outer(g2, u_n, out=out)"),
+    Mutation("u_for_u_n_in_z", "u instead of u_n in z_hat (5.43)",
+             "dnnism_drake/control/dnn_ism_math.py",
+             "y2 = predicted_x2_rate(f2, B, un, self._y2)",
+             "y2 = predicted_x2_rate(f2, B, v[\"u\"], self._y2)"),
+    Mutation("u_r_sign", "sign of u_r (5.44)",
+             "dnnism_drake/control/switching_math.py",
+             "        np.multiply(sigma, sign * float(rho) / nrm, out=out)",
+             "        np.multiply(sigma, -sign * float(rho) / nrm, out=out)"),
+    Mutation("projection_off", "the smooth projection (5.54) switched off",
+             "dnnism_drake/networks/projection.py",
+             "        if hit:\n            tau[sa] = new",
+             "        if False:\n            tau[sa] = new"),
+    Mutation("w_from_x_ref", "w initialised from x_ref instead of x(t0) (P2)",
+             "dnnism_drake/control/dnn_ism_math.py",
+             "        if buf[L.i_initialized] == 0.0:\n            sliding.anchor(x, w)",
+             "        if buf[L.i_initialized] == 0.0:\n            sliding.anchor(x_ref, w)"),
+    Mutation("supervisor_never_switches", "the phase supervisor never switching (t1)",
+             "dnnism_drake/control/gains_math.py",
+             "        return 2.0, below, below_since, True",
+             "        return phase, below, below_since, False"),
+    # ---- further laws of the library
+    Mutation("gain_5_60_drops_u_n", "(5.60b) without ||u_n||",
+             "dnnism_drake/control/gains_math.py",
+             "rho2 + period * (k * un_norm + a2) * sigma_norm",
+             "rho2 + period * (k + a2) * sigma_norm"),
+    Mutation("gain_7_14a_drops_alpha", "(7.14a) without alpha_rho",
+             "dnnism_drake/control/gains_math.py",
+             "self.c2_lambda_min * float(config.gamma_lo) + float(config.alpha_rho)",
+             "self.c2_lambda_min * float(config.gamma_lo)"),
+    Mutation("gain_9_22_leak_sign", "(9.22) leak sign flipped",
+             "dnnism_drake/control/gains_math.py",
+             "    sgn = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)",
+             "    sgn = -1.0 if s > 0.0 else (1.0 if s < 0.0 else 0.0)"),
+    Mutation("blf_error_sign", "BLF error with eps^2 + ||sigma||^2",
+             "dnnism_drake/control/estimator_math.py",
+             "np.multiply(sigma, self._half_factor / (self._eps2 - s2), out=out)",
+             "np.multiply(sigma, self._half_factor / (self._eps2 + s2), out=out)"),
+    Mutation("premultiplier_not_transposed", "P C2^T e for P^T C2^T e (9.19)",
+             "dnnism_drake/control/estimator_math.py",
+             "            g2 = premultiplier.T @ g2",
+             "            g2 = premultiplier @ g2"),
+    Mutation("mode_reset_inverted", "sigma re-anchored while the mode is unchanged",
+             "dnnism_drake/control/dnn_ism_math.py",
+             "if self.mode_port and float(mode[0]) != buf[L.i_mode_prev]:",
+             "if self.mode_port and float(mode[0]) == buf[L.i_mode_prev]:"),
+    Mutation("nominal_5_73_feedforward_sign", "(5.73) with +x2*'",
+             "dnnism_drake/control/nominal_math.py",
+             "    np.subtract(xdot2_ref, r, out=r)",
+             "    np.add(xdot2_ref, r, out=r)"),
+    Mutation("nominal_5_71_sign", "(5.71) without its leading minus",
+             "dnnism_drake/control/nominal_math.py",
+             "        out[0] = -num / den",
+             "        out[0] = num / den"),
+    Mutation("lowpass_gain", "average-control filter (5.68) with a for 1 - a",
+             "dnnism_drake/control/switching_math.py",
+             "    u_av += (1.0 - a) * u_r",
+             "    u_av += a * u_r"),
+    Mutation("w_integrates_backwards", "w_{k+1} = w_k - Ts (...)",
+             "dnnism_drake/control/sliding_math.py",
+             "        tmp *= self.period\n        w += tmp",
+             "        tmp *= self.period\n        w -= tmp"),
+]
+
+DEFAULT_TESTS = ["tests/control", "tests/networks"]
+
+
+def check_patterns(root: Path = ROOT) -> list[str]:
+    """Problems with the table: each ``old`` must occur exactly once in its file."""
+    problems = []
+    for mu in MUTATIONS:
+        text = (root / mu.path).read_text()
+        count = text.count(mu.old)
+        if count != 1:
+            problems.append(f"{mu.name}: the pattern occurs {count} times in {mu.path} (expected exactly 1)")
+    return problems
+
+
+def _tree_files(root: Path) -> list[str]:
+    out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=root,
+                         check=True, capture_output=True, text=True).stdout
+    return [p for p in out.splitlines() if p and (root / p).is_file()]
+
+
+def run_one(mu: Mutation, tests: list[str], *, timeout: float, maxfail: int) -> tuple[str, list[str], float]:
+    """Returns (status, failing test ids, seconds): status 'killed', 'SURVIVED' or 'error: ...'."""
+    with tempfile.TemporaryDirectory(prefix=f"mut_{mu.name}_") as tmp:
+        dst = Path(tmp)
+        for rel in _tree_files(ROOT):
+            target = dst / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, target)
+        src = dst / mu.path
+        text = src.read_text()
+        if text.count(mu.old) != 1:
+            return f"error: pattern found {text.count(mu.old)} times", [], 0.0
+        src.write_text(text.replace(mu.old, mu.new))
+        env = dict(os.environ, PYTHONPATH=str(dst), MPLBACKEND="Agg")
+        probe = subprocess.run([sys.executable, "-c", "import dnnism_drake; print(dnnism_drake.__file__)"],
+                               cwd=dst, env=env, capture_output=True, text=True)
+        if not probe.stdout.strip().startswith(str(dst)):
+            return f"error: the copy is not imported ({probe.stdout.strip() or probe.stderr.strip()})", [], 0.0
+        t0 = time.perf_counter()
+        try:
+            res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rf",
+                                  f"--maxfail={maxfail}", *tests], cwd=dst, env=env, capture_output=True, text=True,
+                                 timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return "error: timeout", [], time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", res.stdout, flags=re.M)
+        if res.returncode == 0:
+            return "SURVIVED", [], dt
+        if not failed:
+            tail = res.stdout.strip().splitlines()[-1:] or res.stderr.strip().splitlines()[-1:]
+            return f"error: pytest exit {res.returncode} ({tail[0] if tail else ''})", [], dt
+        return "killed", failed, dt
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*", help="mutation names (default: all)")
+    ap.add_argument("--tests", nargs="*", default=DEFAULT_TESTS, help="pytest paths (default tests)")
+    ap.add_argument("--maxfail", type=int, default=3, help="stop each run after this many failures")
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per mutation")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    args = ap.parse_args(argv)
+    problems = check_patterns()
+    if problems:
+        print("\n".join(problems), file=sys.stderr)
+        return 2
+    chosen = [mu for mu in MUTATIONS if not args.only or mu.name in args.only]
+    if args.list:
+        for mu in chosen:
+            print(f"{mu.name:32s} {mu.path:45s} {mu.law}")
+        return 0
+    print("| mutation | law | result | tests that fail (first {}) | s |".format(args.maxfail))
+    print("|---|---|---|---|---|")
+    survived = 0
+    for mu in chosen:
+        status, failed, dt = run_one(mu, args.tests, timeout=args.timeout, maxfail=args.maxfail)
+        survived += status != "killed"
+        short = ", ".join(f.split("/")[-1] for f in failed) or "-"
+        print(f"| {mu.name} | {mu.law} | {status} | {short} | {dt:.0f} |", flush=True)
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
