@@ -13,6 +13,7 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "panda-hardware-emulation": ("dnnism_drake.diagrams.panda_hardware_emulation:EXPERIMENT", "§5.6 / Figs. 5.8-5.9: real-robot emulation, 800 Hz ZOH, filtered u_r, effort limits, 60 s"),
     "dnn-timing": ("dnnism_drake.diagrams.dnn_timing:EXPERIMENT", "§5.4.1 / Fig. 5.2: update time of deep 8x18 vs shallow 1x64 nets, explicit Λ vs backprop"),
     "panda-model-mismatch": ("dnnism_drake.diagrams.panda_model_mismatch:EXPERIMENT", "beyond the thesis: Drake IDC with exact / wrong model, model-based ISM (S0) with the wrong model, DNN-ISM, on a mismatched Panda"),
+    "duffing-mpc-ism": ("dnnism_drake.diagrams.duffing_mpc_ism:EXPERIMENT", "§6.2.3 / Figs. 6.5-6.6: DNN-based MPC with ISM on the Duffing oscillator, X and U boxes, 30 s at 1e-4 s (R4 not yet met)"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

@@ -157,9 +157,9 @@ class DnnIsmConfig:
                 hint = f"; {_PRESETS}" if v == 0 else ""
                 raise ConfigError(f"{where}.{name}={v!r} must be a positive integer{hint}")
         n, m = int(self.num_states), int(self.num_inputs)
-        if m >= n:
+        if m > n or (m == n and self.sliding.f1 != "none"):
             raise ConfigError(f"{where}: num_inputs={m!r} must be < num_states={n!r} (class (5.1): x = [x1; x2], "
-                              "x2 of size m)")
+                              "x2 of size m), or equal to it with sliding.f1='none' (no x1 part, scheme C (6.39))")
         self.sliding.validate(f"{where}.sliding")
         self.sliding.matrices(n, m, f"{where}.sliding")
         if self.sliding.form != "state":

@@ -91,8 +91,8 @@ class DnnEstimator(LeafSystem):
         if kind not in KINDS:
             raise ConfigError(f"{where}: kind={kind!r}; allowed: {KINDS}")
         n, m = int(num_states), int(num_inputs)
-        if not (1 <= m < n):
-            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m < n = {num_states!r}")
+        if not (1 <= m <= n):
+            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m <= n = {num_states!r}")
         self.period = check_positive(where, "period", period)
         sliding.validate(f"{where}.sliding")
         self.C1, self.C2 = sliding.matrices(n, m, f"{where}.sliding")

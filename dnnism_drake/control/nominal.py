@@ -115,8 +115,8 @@ class FeedbackLinearizingNominal(_NominalBase):
             raise ConfigError(f"{where}: a FeedbackLinearizingNominalConfig is required (Kp, Kd depend on the plant; "
                               "panda_sim_config().nominal has Kp = Kd = 5 I)")
         n, m = int(num_states), int(num_inputs)
-        if not (1 <= m < n):
-            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m < n = {num_states!r}")
+        if not (1 <= m <= n):
+            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m <= n = {num_states!r}")
         n_f = m if n_f is None else int(n_f)
         if n_f not in (m, n):
             raise ConfigError(f"{where}: n_f={n_f!r} must be m={m} or n={n}")

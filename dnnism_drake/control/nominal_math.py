@@ -106,11 +106,11 @@ class FeedbackLinearizingNominalConfig:
     def validate(self, where: str = "FeedbackLinearizingNominalConfig") -> None:
         for name in ("kp", "kd"):
             v, M = getattr(self, name), getattr(self, name.capitalize())
-            if len(M) == 0 and v == 0.0:
+            if len(M) == 0 and name == "kd" and v == 0.0:
                 raise ConfigError(f"{where}.{name} is not set (0): it depends on the plant; e.g. "
                                   "panda_sim_config() uses kp = kd = 5")
             if len(M) == 0:
-                check_positive(where, name, v)
+                check_positive(where, name, v, allow_zero=name == "kp")     # kp = 0: not set, checked by gain_matrix
         if self.inverse not in INVERSE_MODES:
             raise ConfigError(f"{where}.inverse={self.inverse!r}; allowed: {INVERSE_MODES}")
         check_positive(where, "damping", self.damping)
@@ -120,7 +120,12 @@ class FeedbackLinearizingNominalConfig:
     def gain_matrix(self, n: int, m: int, where: str = "FeedbackLinearizingNominalConfig") -> np.ndarray:
         """K = [Kp Kd] (m x n), so that Kp e1 + Kd e2 = K e."""
         p = n - m
-        if len(self.Kp) == 0:
+        if p == 0:
+            Kp = np.zeros((m, 0))                       # no x1 part (sliding.f1 = 'none'): u_n = B^+(x*' - f - Kd e)
+        elif len(self.Kp) == 0:
+            if self.kp == 0.0:
+                raise ConfigError(f"{where}.kp is not set (0): it depends on the plant; e.g. "
+                                  "panda_sim_config() uses kp = kd = 5")
             if p != m:
                 raise ConfigError(f"{where}.Kp is empty, and kp={self.kp!r} * I needs n - m = m; "
                                   f"got n={n}, m={m}; give Kp as an m x (n - m) matrix")

@@ -79,8 +79,8 @@ class IntegralSlidingVariable(LeafSystem):
         config = SlidingConfig() if config is None else config
         config.validate(where)
         n, m = int(num_states), int(num_inputs)
-        if not (1 <= m < n):
-            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m < n = {num_states!r}")
+        if not (1 <= m <= n):
+            raise ConfigError(f"{where}: num_inputs={num_inputs!r} must satisfy 1 <= m <= n = {num_states!r}")
         self.observer = config.form == "observer"
         if self.observer:   # f1 is not a mode here: the f_hat input carries [Phi1; Phi2](x)
             self.C1, self.C2 = sliding_matrices(n, m, c1=config.c1, c2=config.c2, C1=config.C1, C2=config.C2,

@@ -190,7 +190,7 @@ class IntegralSlidingLaw:
 
 
 #: Values of ``SlidingConfig.f1``.
-F1_MODES = ("x2", "network", "callable")
+F1_MODES = ("x2", "network", "callable", "none")
 #: Values of ``SlidingConfig.form``.
 SLIDING_FORMS = ("state", "observer")
 
@@ -207,7 +207,8 @@ class SlidingConfig:
         f1: ``"x2"`` = f1 is known and equal to x2 (Duffing, Panda: every experiment, spec
             §2.12; needs n - m = m); ``"network"`` = the general case, Phi_hat estimates
             [f1; f2] and the drift cotangent is C^T sigma; ``"callable"`` = a known f1(x) given
-            to the block's constructor.
+            to the block's constructor; ``"none"`` = there is no x1 part (n = m, every state
+            is actuated: scheme C of Ch. 6, (6.39)-(6.41), sigma0 = C2 (x - x*), C1 empty).
         form: ``"state"`` (xi = x, every controller) or ``"observer"`` (xi = x - x_hat, the
             ISM unknown-input observer of (7.9)-(7.10); modular IntegralSlidingVariable only).
         reset_on_mode: re-anchor sigma (w := C xi, so sigma = 0) at every sample where the
@@ -238,6 +239,12 @@ class SlidingConfig:
 
     def matrices(self, n: int, m: int, where: str = "SlidingConfig") -> tuple[np.ndarray, np.ndarray]:
         """(C1, C2) for state size n and input size m (see :func:`sliding_matrices`)."""
+        if self.f1 == "none" or n == m:
+            if self.f1 != "none" or n != m:
+                raise ConfigError(f"{where}.f1={self.f1!r} with n={n}, m={m}: a class without an x1 part (n = m) "
+                                  "needs f1='none', and f1='none' needs n = m")
+            _, C2 = sliding_matrices(2 * m, m, c2=self.c2, C2=self.C2, where=where)
+            return np.zeros((m, 0)), C2
         if self.f1 == "x2" and n - m != m:
             raise ConfigError(f"{where}.f1='x2' needs n - m = m (f1 = x2); got n={n}, m={m}")
         return sliding_matrices(n, m, c1=self.c1, c2=self.c2, C1=self.C1, C2=self.C2, where=where)

@@ -262,3 +262,54 @@ def test_anchor_resets_on_mode_and_on_reference_jumps():
             assert k == 0 or np.linalg.norm(s[L.sigma]) > 0
     assert resets == [60, 120, 150]
     assert s[L.i_reset_count] == 3.0
+
+
+def test_class_without_x1_part_n_equals_m():
+    """sliding.f1='none' (n = m, scheme C (6.39)-(6.41)): sigma = C2 x - w, w' = C2 (f_hat + B_hat u_n);
+    with the true model (oracle) on x' = A x + B u + h the ISM keeps sigma in its O(Ts) band, and the
+    DNN step matches the equations (weights by finite differences)."""
+    m = 2
+    A = np.array([[-1.0, 0.5], [0.0, -2.0]])
+    Bm = np.array([[2.0, 0.3], [0.1, 1.5]])
+    C2 = np.array([[1.0, 0.2], [0.2, 0.8]])
+    base = DnnIsmConfig(period=TS, num_states=m, num_inputs=m, sliding=SlidingConfig(f1="none", C2=C2.tolist()),
+                        phi=NetworkConfig(hidden=[5, 4], learning_rate=3.0, init_std=0.3),
+                        psi=NetworkConfig(hidden=[5, 4], learning_rate=2.0, init_std=0.3),
+                        nominal=FeedbackLinearizingNominalConfig(kd=2.0),
+                        gain=GainConfig(rho1=0.3, rho2=0.1, gamma_hi=2.5), supervisor=SupervisorConfig(enabled=False))
+    core = DnnIsmCore(dataclasses.replace(base, model="oracle"))
+    s = core.initial_state()
+    L = core.layout
+    x = np.array([0.3, -0.2])
+    xr = np.array([1.0, 0.5])
+    smax = 0.0
+    for k in range(3000):
+        t = k * TS
+        core.step(s, x, xr, np.zeros(m), t, A @ x, Bm.reshape(-1, order="F"))
+        if k == 0:
+            assert np.all(s[L.sigma] == 0.0)
+        smax = max(smax, np.linalg.norm(s[L.sigma]))
+        h = 0.2 * np.sin(3 * t) * np.ones(m)
+        x = x + TS * (A @ x + Bm @ (s[L.u] + 0.5 * h))
+    rho = 0.3 + 0.1 * np.linalg.norm(s[L.u_n])
+    assert smax < 5 * TS * rho * np.linalg.norm(C2 @ Bm, 2)              # the discretisation band, no reaching phase
+    assert np.linalg.norm(x - xr) < 1e-2                                 # e' = -Kd e in sliding mode
+    # the DNN step against the equations
+    core = DnnIsmCore(base)
+    s = core.initial_state()
+    x0 = np.array([0.4, -0.7])
+    for k in range(30):
+        core.step(s, x0 + 0.2 * np.sin(5 * k * TS + np.arange(m)), xr, np.zeros(m), k * TS)
+    x = np.array([0.1, 0.6])
+    th_phi, th_psi = core.weights(s)
+    f = core.phi.net(th_phi, x)
+    B = core.psi.net(th_psi, x).reshape((m, m), order="F")
+    un = -np.linalg.pinv(B) @ (f + 2.0 * (x - xr))
+    sigma = C2 @ x - s[L.w]
+    w_next = s[L.w] + TS * C2 @ (f + B @ un)
+    d_phi = TS * 3.0 * _fd_grad(core.phi.net, th_phi, x, C2.T @ sigma, ~core.phi.net.bias_carrier_mask())
+    core.step(s, x, xr, np.zeros(m), 30 * TS)
+    np.testing.assert_allclose(s[L.u_n], un, rtol=1e-9)
+    np.testing.assert_allclose(s[L.sigma], sigma, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(s[L.w], w_next, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(core.weights(s)[0] - th_phi, d_phi, rtol=0, atol=1e-6 * np.max(np.abs(d_phi)))

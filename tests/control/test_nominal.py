@@ -115,7 +115,7 @@ def test_nominal_blocks_match_numerics():
 
 def test_nominal_config_errors():
     with pytest.raises(ConfigError, match="kp"):
-        FeedbackLinearizingNominalConfig(kp=0.0).validate()
+        FeedbackLinearizingNominalConfig(kp=-1.0, kd=1.0).validate()
     with pytest.raises(ConfigError, match="inverse"):
         FeedbackLinearizingNominalConfig(kp=1.0, kd=1.0, inverse="qr").validate()
     with pytest.raises(ConfigError, match="Kp"):

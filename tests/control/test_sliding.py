@@ -171,7 +171,10 @@ def test_isv_config_errors():
     with pytest.raises(ConfigError, match="known_f1"):
         IntegralSlidingVariable(SlidingConfig(f1="callable"))
     with pytest.raises(ConfigError, match="num_inputs"):
+        IntegralSlidingVariable(num_states=2, num_inputs=3)
+    with pytest.raises(ConfigError, match="f1='none'"):                 # n = m needs the class without x1
         IntegralSlidingVariable(num_states=2, num_inputs=2)
+    IntegralSlidingVariable(SlidingConfig(f1="none"), num_states=2, num_inputs=2)
 
 
 def test_observer_form_7_10_equals_the_literal_transient_integral():
