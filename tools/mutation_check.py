@@ -115,6 +115,27 @@ MUTATIONS = [
              "dnnism_drake/control/sliding_math.py",
              "        tmp *= self.period\n        w += tmp",
              "        tmp *= self.period\n        w -= tmp"),
+    # ---- Chapter 6 blocks (issue 8, groundwork)
+    Mutation("r9_input_radius", "(6.56) tightened input ball with 1 - rho2",
+             "dnnism_drake/control/cbf_math.py",
+             "    return (u_bar - rho1) / (1.0 + rho2)",
+             "    return (u_bar - rho1) / (1.0 - rho2)"),
+    Mutation("barrier_sign", "superellipse barrier r^p + sum (x - c)^p",
+             "dnnism_drake/control/cbf_math.py",
+             "    return radius ** p - float(dp1 @ d), -p * dp1",
+             "    return radius ** p + float(dp1 @ d), -p * dp1"),
+    Mutation("mode_threshold_non_strict", "delta_a of (6.6) with <= d*",
+             "dnnism_drake/control/constraints_math.py",
+             "        return 1.0 if d_c < d_star else 0.0",
+             "        return 1.0 if d_c <= d_star else 0.0"),
+    Mutation("safe_state_readings_swapped", "safe state reading A and B swapped (spec-ch6 §3.5)",
+             "dnnism_drake/control/constraints_math.py",
+             '    base = geom.q_c if reading == "A" else np.asarray(q, dtype=float)',
+             '    base = geom.q_c if reading == "B" else np.asarray(q, dtype=float)'),
+    Mutation("mpc_tightening_horizon", "x1 tightening N Ts varsigma instead of (N - 1) Ts varsigma",
+             "dnnism_drake/control/mpc_math.py",
+             "np.full(m, (int(horizon) - 1) * float(period) * float(varsigma))",
+             "np.full(m, int(horizon) * float(period) * float(varsigma))"),
 ]
 
 DEFAULT_TESTS = ["tests/control", "tests/networks"]
