@@ -102,7 +102,7 @@ def build(config: DuffingMpcIsmConfig):
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput, Sine
 
-    from dnnism_drake.control.dnn_ism import DnnIsmController
+    from dnnism_drake.control.dnn_ism import DnnIsmController, connect_external_nominal
     from dnnism_drake.control.mpc import DnnMpc
     from dnnism_drake.control.sources import piecewise_constant_source
     from dnnism_drake.plants.duffing import DuffingPlant
@@ -115,13 +115,10 @@ def build(config: DuffingMpcIsmConfig):
     mpc = b.AddNamedSystem("mpc", DnnMpc(config.mpc, config.aux, name="mpc"))
     b.Connect(h.get_output_port(0), plant.GetInputPort("h"))
     b.Connect(ctrl.GetOutputPort("u"), plant.GetInputPort("u"))
-    for sys in (ctrl, mpc):
-        b.Connect(plant.GetOutputPort("x"), sys.GetInputPort("x"))
-        b.Connect(ref.get_output_port(), sys.GetInputPort("x_ref"))
-    b.Connect(ctrl.GetOutputPort("f_hat_now"), mpc.GetInputPort("f_hat"))
-    b.Connect(ctrl.GetOutputPort("B_hat_now"), mpc.GetInputPort("B_hat"))
-    b.Connect(ctrl.GetOutputPort("sigma"), mpc.GetInputPort("sigma"))
-    b.Connect(mpc.GetOutputPort("u_n"), ctrl.GetInputPort("u_n"))
+    b.Connect(plant.GetOutputPort("x"), ctrl.GetInputPort("x"))
+    b.Connect(ref.get_output_port(), ctrl.GetInputPort("x_ref"))
+    connect_external_nominal(b, mpc, ctrl, state_port=plant.GetOutputPort("x"), x_ref_port=ref.get_output_port(),
+                             from_controller=[("sigma", "sigma")])
     Ts = config.controller.period
     loggers = {"x": LogVectorOutput(plant.GetOutputPort("x"), b, Ts),
                "u": LogVectorOutput(ctrl.GetOutputPort("u"), b, Ts),

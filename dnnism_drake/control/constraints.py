@@ -152,22 +152,12 @@ def connect_constrained_nominal(builder, nominal: ConstrainedNominal, controller
         ConfigError: the controller has no ``u_n`` or no ``mode`` input (names the config
             field), or the two periods differ.
     """
-    names = {controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())}
-    if "u_n" not in names:
-        raise ConfigError("connect_constrained_nominal: the controller has no 'u_n' input; set "
-                          "DnnIsmConfig.nominal = ExternalNominalConfig()")
-    if "mode" not in names:
-        raise ConfigError("connect_constrained_nominal: the controller has no 'mode' input; set "
-                          "DnnIsmConfig.sliding.reset_on_mode = True (sigma must be re-anchored at each mode change)")
+    from dnnism_drake.control.dnn_ism import connect_external_nominal
+
     period = getattr(getattr(controller, "config", None), "period", None)
     if period is not None and abs(period - nominal.config.period) > 1e-12 * period:
         raise ConfigError(f"connect_constrained_nominal: ConstrainedNominalConfig.period={nominal.config.period!r} "
                           f"differs from the controller's DnnIsmConfig.period={period!r}; they must be equal")
-    builder.Connect(state_port, nominal.GetInputPort("x"))
-    builder.Connect(x_ref_port, nominal.GetInputPort("x_ref"))
-    if xdot_ref_port is not None:
-        builder.Connect(xdot_ref_port, nominal.GetInputPort("xdot_ref"))
-    builder.Connect(controller.GetOutputPort("f_hat_now"), nominal.GetInputPort("f_hat"))
-    builder.Connect(controller.GetOutputPort("B_hat_now"), nominal.GetInputPort("B_hat"))
-    builder.Connect(nominal.GetOutputPort("u_n"), controller.GetInputPort("u_n"))
-    builder.Connect(nominal.GetOutputPort("mode"), controller.GetInputPort("mode"))
+    connect_external_nominal(builder, nominal, controller, state_port=state_port, x_ref_port=x_ref_port,
+                             xdot_ref_port=xdot_ref_port, to_controller=[("mode", "mode")],
+                             where="connect_constrained_nominal")

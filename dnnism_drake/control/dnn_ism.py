@@ -40,7 +40,8 @@ copies the discrete state in, calls ``core.step`` and copies it out.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, DnnIsmCore
 from dnnism_drake.errors import ConfigError
@@ -173,9 +174,19 @@ class DnnIsmController(LeafSystem):
         for port in (self._f_true, self._B_true, self._B_in):
             if port is not None:
                 now.add(port.ticket())
-        self._now_cache = [None, None]
-        self.DeclareVectorOutputPort("f_hat_now", core.n_f, self._calc_f_now, prerequisites_of_calc=now)
-        self.DeclareVectorOutputPort("B_hat_now", m * m, self._calc_B_now, prerequisites_of_calc=now)
+        # one evaluation per context for both outputs (a cache entry, not two forward passes)
+        self._now = self.DeclareCacheEntry("model_now", ValueProducer(
+            allocate=lambda: AbstractValue.Make(np.zeros(core.n_f + m * m)), calc=self._calc_model_now),
+            prerequisites_of_calc=now)
+        nf = core.n_f
+        self.DeclareVectorOutputPort("f_hat_now", nf, lambda c, o: o.SetFromVector(self._now.Eval(c)[:nf]),
+                                     prerequisites_of_calc={self._now.ticket()})
+        self.DeclareVectorOutputPort("B_hat_now", m * m, lambda c, o: o.SetFromVector(self._now.Eval(c)[nf:]),
+                                     prerequisites_of_calc={self._now.ticket()})
+
+    def _calc_model_now(self, context, abstract_value):
+        f, B = self._model_now(context)
+        abstract_value.set_value(np.concatenate([f, B]))
 
     def _model_now(self, context):
         if self.core.oracle:
@@ -187,11 +198,6 @@ class DnnIsmController(LeafSystem):
         f, B = self.core.estimates_from_theta(th, self._x.Eval(context), B_known=Bk)
         return f, B.reshape(-1, order="F")
 
-    def _calc_f_now(self, context, output):
-        output.SetFromVector(self._model_now(context)[0])
-
-    def _calc_B_now(self, context, output):
-        output.SetFromVector(self._model_now(context)[1])
 
     def _make_calc(self, sl):
         g = self._g_sig
@@ -303,6 +309,43 @@ def split_selected_signals(data, controller: DnnIsmController, names) -> dict[st
         out[nm] = data[:, col:col + k]
         col += k
     return out
+
+
+def connect_external_nominal(builder, nominal, controller: DnnIsmController, *, state_port=None, x_ref_port=None,
+                             xdot_ref_port=None, to_controller=(), from_controller=(),
+                             where: str = "connect_external_nominal") -> None:
+    """Closes the loop between a nominal block (an MPC, a QP, the constrained-state law) and a
+    :class:`DnnIsmController` built with ``nominal=ExternalNominalConfig()``.
+
+    Connects ``state_port``, ``x_ref_port``, ``xdot_ref_port`` (when given) to the block's ``x``,
+    ``x_ref``, ``xdot_ref``; the controller's ``f_hat_now`` / ``B_hat_now`` to the block's
+    ``f_hat`` / ``B_hat``; the block's ``u_n`` to the controller's ``u_n``. ``to_controller`` lists
+    further (block output, controller input) names (e.g. ``("mode", "mode")``) and
+    ``from_controller`` (controller output, block input) names (e.g. ``("sigma", "sigma")``).
+    No algebraic loop: ``f_hat_now``/``B_hat_now`` do not depend on ``u_n``.
+
+    Raises:
+        ConfigError: the controller has no ``u_n`` input (its config's nominal is not an
+            ExternalNominalConfig) or lacks a named input.
+    """
+    names = {controller.get_input_port(i).get_name() for i in range(controller.num_input_ports())}
+    if "u_n" not in names:
+        raise ConfigError(f"{where}: the controller has no 'u_n' input; set DnnIsmConfig.nominal = "
+                          "ExternalNominalConfig()")
+    for _, dst in to_controller:
+        if dst not in names:
+            hint = " (set DnnIsmConfig.sliding.reset_on_mode = True)" if dst == "mode" else ""
+            raise ConfigError(f"{where}: the controller has no {dst!r} input{hint}")
+    for src, port in (("x", state_port), ("x_ref", x_ref_port), ("xdot_ref", xdot_ref_port)):
+        if port is not None:
+            builder.Connect(port, nominal.GetInputPort(src))
+    builder.Connect(controller.GetOutputPort("f_hat_now"), nominal.GetInputPort("f_hat"))
+    builder.Connect(controller.GetOutputPort("B_hat_now"), nominal.GetInputPort("B_hat"))
+    builder.Connect(nominal.GetOutputPort("u_n"), controller.GetInputPort("u_n"))
+    for src, dst in to_controller:
+        builder.Connect(nominal.GetOutputPort(src), controller.GetInputPort(dst))
+    for src, dst in from_controller:
+        builder.Connect(controller.GetOutputPort(src), nominal.GetInputPort(dst))
 
 
 def add_dnn_ism_controller(builder, config: DnnIsmConfig, *, state_port=None, input_port=None,

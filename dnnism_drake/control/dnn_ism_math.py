@@ -44,6 +44,7 @@ import math
 import typing
 
 import numpy as np
+import scipy.linalg as _sla
 
 from dnnism_drake.control.estimator_math import (
     AdaptationError,
@@ -390,6 +391,7 @@ class DnnIsmCore:
         self.known_B = known_B
         self.known_B_port = self.known_model and config.known_B_source == "port"
         self.known_is_M = config.known_B_form == "M"
+        self._eye_m = np.eye(m)
         self.torque_drift = config.drift_output == "torque"
         self.general = self.f1_mode == "network"
         self.Ts = float(config.period)
@@ -524,8 +526,7 @@ class DnnIsmCore:
         M = a.reshape((self.m, self.m), order="F") if a.ndim == 1 else a
         if not self.known_is_M:
             return M
-        import scipy.linalg as sla
-        return sla.cho_solve(sla.cho_factor(M), np.eye(self.m))
+        return _sla.cho_solve(_sla.cho_factor(M), self._eye_m)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> np.ndarray:

@@ -10,7 +10,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
 
-from dnnism_drake.control.dnn_ism import DnnIsmController
+from dnnism_drake.control.dnn_ism import DnnIsmController, connect_external_nominal
 from dnnism_drake.control.dnn_ism_math import duffing_config
 from dnnism_drake.control.gains_math import GainConfig
 from dnnism_drake.control.mpc import STATUS_FAILED, STATUS_OK, DnnMpc, MpcQpSolver
@@ -189,12 +189,8 @@ def test_closed_loop_with_dnn_ism_has_no_algebraic_loop_and_keeps_input_box():
     b.Connect(plant.GetOutputPort("x"), c.GetInputPort("x"))
     b.Connect(c.GetOutputPort("u"), plant.GetInputPort("u"))
     b.Connect(ref.get_output_port(), c.GetInputPort("x_ref"))
-    b.Connect(plant.GetOutputPort("x"), mpc.GetInputPort("x"))
-    b.Connect(ref.get_output_port(), mpc.GetInputPort("x_ref"))
-    b.Connect(c.GetOutputPort("f_hat_now"), mpc.GetInputPort("f_hat"))
-    b.Connect(c.GetOutputPort("B_hat_now"), mpc.GetInputPort("B_hat"))
-    b.Connect(c.GetOutputPort("sigma"), mpc.GetInputPort("sigma"))
-    b.Connect(mpc.GetOutputPort("u_n"), c.GetInputPort("u_n"))
+    connect_external_nominal(b, mpc, c, state_port=plant.GetOutputPort("x"), x_ref_port=ref.get_output_port(),
+                             from_controller=[("sigma", "sigma")])
     logs = {p: LogVectorOutput(mpc.GetOutputPort(p), b, 1e-4) for p in ("u_n", "delta", "solver_status", "failures")}
     d = b.Build()
     sim = Simulator(d)
