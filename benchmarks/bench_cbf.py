@@ -1,6 +1,6 @@
 """Solve time per sample of the CLF/CBF-QP (6.58) and of the CBF safety filter: closed form vs Drake.
 
-Run: python benchmarks/bench_cbf.py [--samples N]. The rows of each QP are recorded first
+Run: python benchmarks/bench_cbf.py [--samples N] [--joint-limit-run RESULTS_FOLDER]. The rows of each QP are recorded first
 (the tank: along an exact-model closed loop of 0.25 s at 5e-4 s toward x* = [0.8, 0.4], both
 xi readings; the filter: random states), then every path solves the same rows, timed one
 solve at a time and interleaved in one process; medians and p99 in microseconds.
@@ -8,6 +8,7 @@ Target (issue 8): median <= 100 us per solve.
 """
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -45,6 +46,8 @@ def _report(label, times):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=500)
+    ap.add_argument("--joint-limit-run", default="",
+                    help="a results folder of `dnnism-drake run panda-joint-limit-cbf`: also time its filter")
     args = ap.parse_args()
     n = args.samples
     print("| case | median us | p99 us |")
@@ -79,18 +82,63 @@ def main():
             cases.append((un, G, g))
         _report(f"filter m=3, {q} barrier(s), {input_set}: closed form", _time(fc.solve, cases))
         _report(f"filter m=3, {q} barrier(s), {input_set}: Drake Clarabel", _time(fd.solve, cases))
-    # Panda-like: 7 joints x 2 position limits (ECBF), torque box, m = 7: the general (Drake) path
+    # Panda-like: 7 joints x 2 position limits (ECBF), torque box, m = 7: random states and
+    # nominal torques (most samples active): the dual active set vs the Drake path
     bars = [cm.PositionLimitBarrier(q_index=i, v_index=7 + i, accel_row=i, bound=b * 2.5, side=s, rate=10.0)
             for i in range(7) for b, s in ((1.0, "upper"), (-1.0, "lower"))]
-    fp = CbfSafetyFilter(bars, cm.CbfFilterConfig(input_set="box", lower=[-80.0] * 7, upper=[80.0] * 7),
-                         num_states=14, num_inputs=7, num_model_rows=7, period=1e-3)
+    kw = dict(input_set="box", lower=[-80.0] * 7, upper=[80.0] * 7)
+    fp = CbfSafetyFilter(bars, cm.CbfFilterConfig(**kw), num_states=14, num_inputs=7, num_model_rows=7, period=1e-3)
+    fpd = CbfSafetyFilter(bars, cm.CbfFilterConfig(solver="drake", **kw), num_states=14, num_inputs=7,
+                          num_model_rows=7, period=1e-3)
     cases = []
     for _ in range(n):
         x = np.concatenate([rng.uniform(-2.4, 2.4, 7), rng.normal(0, 1, 7)])
         f, B = rng.normal(0, 1, 7), np.eye(7) * 2.0 + 0.1 * rng.normal(size=(7, 7))
         G, g, _ = cm.barrier_rows(bars, x, f, B)
         cases.append((rng.normal(0, 20, 7), G, g))
-    _report("filter Panda-like m=7, 14 ECBF rows, box: Drake Clarabel", _time(fp.solve, cases))
+    _report("filter Panda-like m=7, 14 ECBF rows, box: dual active set", _time(fp.solve, cases))
+    _report("filter Panda-like m=7, 14 ECBF rows, box: Drake Clarabel", _time(fpd.solve, cases))
+    _diff(fp.solve, fpd.solve, cases)
+    if args.joint_limit_run:
+        _joint_limit_cases(args.joint_limit_run, n)
+
+
+def _diff(a, b, cases):
+    d = [np.abs(a(*c)[0] - b(*c)[0]).max() for c in cases if a(*c)[1] and b(*c)[1]]
+    print(f"|   max abs difference of u, active set vs Clarabel: {max(d):.1e} | | |")
+
+
+def _joint_limit_cases(folder, n):
+    """The samples of a ``panda-joint-limit-cbf`` run (its timeseries.npz: x, u_nom) with the
+    true model of our Panda: the filter of the experiment, both paths."""
+    from pathlib import Path
+
+    from dnnism_drake.diagrams import panda_joint_limit_cbf as D
+    from dnnism_drake.loops import make_control_plant
+    from dnnism_drake.plants.panda.station import PandaConfig
+
+    d = np.load(Path(folder) / "timeseries.npz")
+    cfg = D.PandaJointLimitCbfConfig()
+    bars = D.joint_limit_barriers(cfg.barrier_rate, cfg.barrier_margin)
+    plant = make_control_plant(PandaConfig(effort_limits=False, collision_geometry=False))
+    pc = plant.CreateDefaultContext()
+    cases = []
+    for k in np.linspace(0, d["t"].size - 1, n).astype(int):
+        plant.SetPositionsAndVelocities(pc, d["x"][k])
+        B = np.linalg.inv(plant.CalcMassMatrix(pc))
+        G, g, _ = cm.barrier_rows(bars, d["x"][k], -B @ plant.CalcBiasTerm(pc), B)
+        cases.append((d["u_nom"][k], G, g))
+    fc = cfg.filter_config()
+    paths = {}
+    for solver in ("closed_form", "drake"):
+        c = dataclasses.replace(fc, solver=solver)
+        paths[solver] = CbfSafetyFilter(bars, c, num_states=14, num_inputs=7, num_model_rows=7, period=1e-4)
+    active = [c for c in cases if not np.array_equal(paths["closed_form"].solve(*c)[0], c[0])]
+    print(f"| panda-joint-limit-cbf run: {len(cases)} samples, {len(active)} active | | |")
+    for name, subset in (("all samples", cases), ("active samples", active)):
+        _report(f"joint-limit filter, {name}: dual active set", _time(paths["closed_form"].solve, subset))
+        _report(f"joint-limit filter, {name}: Drake Clarabel", _time(paths["drake"].solve, subset))
+    _diff(paths["closed_form"].solve, paths["drake"].solve, cases)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,10 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "panda-hardware-emulation": ("dnnism_drake.diagrams.panda_hardware_emulation:EXPERIMENT", "§5.6 / Figs. 5.8-5.9: real-robot emulation, 800 Hz ZOH, filtered u_r, effort limits, 60 s"),
     "dnn-timing": ("dnnism_drake.diagrams.dnn_timing:EXPERIMENT", "§5.4.1 / Fig. 5.2: update time of deep 8x18 vs shallow 1x64 nets, explicit Λ vs backprop"),
     "panda-model-mismatch": ("dnnism_drake.diagrams.panda_model_mismatch:EXPERIMENT", "beyond the thesis: Drake IDC with exact / wrong model, model-based ISM (S0) with the wrong model, DNN-ISM, on a mismatched Panda"),
-    "duffing-mpc-ism": ("dnnism_drake.diagrams.duffing_mpc_ism:EXPERIMENT", "§6.2.3 / Figs. 6.5-6.6: DNN-based MPC with ISM on the Duffing oscillator, X and U boxes, 30 s at 1e-4 s (R4 not yet met)"),
+    "duffing-mpc-ism": ("dnnism_drake.diagrams.duffing_mpc_ism:EXPERIMENT", "§6.2.3 / Figs. 6.5-6.6: DNN-based MPC with ISM on the Duffing oscillator, X and U boxes, 30 s at 1e-4 s (R4 does not reproduce: see the module notes)"),
+    "panda-planar-constrained": ("dnnism_drake.diagrams.panda_planar_constrained:EXPERIMENT", "§6.1.4 / Fig. 6.2: DNN-ISM with time-varying box avoidance (scheme A) on the planar Panda, 20 s at 1e-4 s"),
+    "tank-cbf-qp": ("dnnism_drake.diagrams.tank_cbf_qp:EXPERIMENT", "§6.3.4 / Figs. 6.8-6.10: barrier-Lyapunov DNN-ISM with the CLF/CBF-QP on the double tank, both ξ readings (P17), 1.5 s at 5e-4 s"),
+    "panda-joint-limit-cbf": ("dnnism_drake.diagrams.panda_joint_limit_cbf:EXPERIMENT", "beyond Ch. 6: the 7-DoF Panda under the ISM (oracle model) with the generic CBF safety filter on u_n, q* pushed 0.2 rad past the joint-4/6 limits, 15 s at 1e-4 s"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

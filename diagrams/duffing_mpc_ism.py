@@ -17,28 +17,46 @@ Diagram::
     controller.{f_hat_now, B_hat_now, sigma} ──► mpc.{f_hat, B_hat, sigma}
     mpc.u_n ──► controller.u_n                         (all MPC outputs from state: no loop)
 
+R4 ("after 0.04 s the MPC is always employed since ||sigma|| < varsigma") does NOT reproduce
+with the printed parameters (measured at full length: t_mpc = 29.82 s, delta = 1 on 80 % of the
+samples, |u| <= 5.98 and x in X after t_mpc; R5's plateaus hold). The mechanism, measured
+against the true f2 and B = 1: the matched residual (f2 - Phi_hat) + (1 - Psi_hat) u_n + h
+exceeds rho = 0.15 + 0.05 |u_n| whenever the state enters a region the networks have not
+learned (from 0.2 s; after the set-point jumps at 10 and 20 s, where f2 changes by up to 2.5),
+so sigma leaves the band and delta falls back to the auxiliary law until the adaptation, driven
+by sigma alone, catches up (Phi_hat moves by ~0.03 per second at ||sigma|| ~ 5e-3). A larger
+constant gain does not help: rho1 = 2.5 or 4 keeps sigma in the band early but then stops the
+learning (sigma ~ 0), and the residual exceeds rho once x1 nears 1.7 (f2 ~ -3.2); rho1 = 4 gave
+t_mpc = 18.9 s. The bound (6.33) needs rho above sup |f2 - Phi_hat| over X (~5.6 with Phi_hat
+~ 0), which the input box |u| <= 10 cannot afford. ``delta_zero_windows`` records where the
+auxiliary law ran.
+
 Metrics (issue 8): ``t_mpc`` (first time from which delta stays 1; None if it never does),
 ``max_abs_u``, ``x1_end_0_10``, ``max_x1_10_20``, ``x1_end_20_30``, ``mpc_solve_ms_median``,
-``mpc_solve_ms_p99``, ``mpc_failures``; plus ``fraction_delta_1``, ``max_abs_u_after_t_mpc``,
+``mpc_solve_ms_p99``, ``mpc_failures``; plus ``fraction_delta_1``, ``delta_zero_windows``, ``max_abs_u_after_t_mpc``,
 ``max_state_violation_after_t_mpc`` and the wall time.
 """
 
 import dataclasses
+import math
 import time
 
 import numpy as np
 
 from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, duffing_config
 from dnnism_drake.control.gains_math import GainConfig, SupervisorConfig
+from dnnism_drake.control.constraints_math import windows
 from dnnism_drake.control.mpc_math import DnnMpcConfig, duffing_mpc_config
 from dnnism_drake.control.nominal_math import DuffingNominalConfig, ExternalNominalConfig
+from dnnism_drake.control.sliding_math import SlidingConfig
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
-from dnnism_drake.experiments import Experiment, advance_with_progress
+from dnnism_drake.experiments import Experiment, advance_with_progress, summary_row
 from dnnism_drake.plants.duffing import DuffingConfig
 
 
 def _controller_config() -> DnnIsmConfig:
-    return duffing_config(nominal=ExternalNominalConfig(),
+    # sigma0 = x2 (C1 = 0, C2 = 1): (6.31)
+    return duffing_config(nominal=ExternalNominalConfig(), sliding=SlidingConfig(c1=0.0),
                           gain=GainConfig(rho1=0.15, rho2=0.05, gamma_hi=1.0),
                           supervisor=SupervisorConfig(enabled=False))
 
@@ -53,8 +71,9 @@ class DuffingMpcIsmConfig:
             [0.5, 0], [1.95, 0] (outside X), [0.35, 0]).
         h_amplitude, h_frequency: h(t) = A sin(w t) (0.1, 1 rad/s).
         plant: the Duffing parameters (eta = 1 [UNSURE]; x(0) = [0, 0] [ASSUMED]).
-        controller: the DNN-ISM with the external nominal; rho = 0.15 + 0.05 ||u_n|| (§6.2.3);
-            weights keep adapting (supervisor off) [UNSURE, spec §4.2].
+        controller: the DNN-ISM with the external nominal; sigma0 = x2 (C1 = 0, C2 = 1, (6.31));
+            rho = 0.15 + 0.05 ||u_n|| (§6.2.3); weights keep adapting (supervisor off)
+            [UNSURE, spec §4.2].
         mpc: the MPC (:func:`duffing_mpc_config`).
         aux: the auxiliary law (6.38) = (5.71) with K = [1 2], eps = 1e-3 [ASSUMED, spec §6.B].
         integrator, max_step: fixed-step runge_kutta2 at 1e-4 s (as duffing-dnn-ism).
@@ -158,6 +177,16 @@ def _ref(config, t):
     return piecewise_constant_value(config.reference_times, config.reference_values, t)
 
 
+def _merge(wins, gap: float):
+    out = []
+    for a, b in wins:
+        if out and a - out[-1][1] < gap:
+            out[-1][1] = b
+        else:
+            out.append([a, b])
+    return [[round(a, 4), round(b, 4)] for a, b in out]
+
+
 def _window(t, a, b):
     m = (t >= a) & (t < b)
     return m if np.any(m) else None
@@ -174,7 +203,10 @@ def run_metrics(config: DuffingMpcIsmConfig, r: dict) -> dict:
     # one solve per MPC instant: the solve_time / status changes at those samples
     ratio = int(round(config.mpc.period / config.mpc.selector_period))
     st = r["solve_time"][::ratio, 0] * 1e3
-    w = {k: _window(t, a, b) for k, (a, b) in {"0_10": (0, 10), "10_20": (10, 20), "20_30": (20, 30)}.items()}
+    # the three set-point intervals of config.reference_times (0 / 10 / 20 s in §6.2.3; the keys
+    # keep the names of issue 8)
+    rt = list(config.reference_times) + [math.inf] * 3
+    w = {k: _window(t, rt[i], rt[i + 1]) for i, k in enumerate(("0_10", "10_20", "20_30"))}
     after = (t >= t_mpc) if t_mpc is not None else None
     x_lo, x_hi = np.array(config.mpc.x_lo), np.array(config.mpc.x_hi)
     viol = np.maximum(np.maximum(x - x_hi, x_lo - x), 0.0).max(axis=1) if t.size else np.zeros(0)
@@ -191,6 +223,8 @@ def run_metrics(config: DuffingMpcIsmConfig, r: dict) -> dict:
         "max_abs_u_after_t_mpc": float(np.max(np.abs(u[after]))) if after is not None and after.any() else None,
         "max_state_violation_after_t_mpc": float(np.max(viol[after])) if after is not None and after.any() else None,
         "max_abs_sigma": float(np.max(np.abs(r["sigma"]))) if t.size else None,
+        # the intervals with delta = 0 (||sigma|| > varsigma), merged across gaps < 0.05 s
+        "delta_zero_windows": _merge(windows(t, delta < 0.5), 0.05),
         "steps": int(t.size),
         "wall_time_s": r["wall_time_s"],
     }
@@ -231,9 +265,26 @@ def run(config: DuffingMpcIsmConfig, results, progress: bool = True) -> dict:
     return run_metrics(config, r)
 
 
+def summarize(m: dict) -> list:
+    """The headline figures (R4, R5 of spec-ch6 §7; the MPC solve time of issue 8)."""
+    t_mpc = m.get("t_mpc")
+    return [
+        summary_row("t_MPC (delta = 1 from then on) [s]", t_mpc, "≈ 0.04 s (R4); ≪ 30 s",
+                    None if t_mpc is None else t_mpc < 0.1 * m.get("steps", 0) * 1e-4),  # ≪: under a tenth of the run
+        summary_row("fraction of samples with delta = 1", m.get("fraction_delta_1"), "1 after t_MPC"),
+        summary_row("max |u|", m.get("max_abs_u"), at_most=10.0),
+        summary_row("x1 at 10 s", m.get("x1_end_0_10"), "≈ 0.5 (R5)"),
+        summary_row("max x1 on [10, 20) s", m.get("max_x1_10_20"), at_most=1.8),
+        summary_row("x1 at 30 s", m.get("x1_end_20_30"), "≈ 0.35 (R5)"),
+        summary_row("MPC solve median [ms]", m.get("mpc_solve_ms_median"), at_most=1.0),
+        summary_row("MPC failures", m.get("mpc_failures"), at_most=0),
+    ]
+
+
 EXPERIMENT = Experiment(
     name="duffing-mpc-ism",
-    summary="§6.2.3 / Figs. 6.5-6.6: DNN-based MPC with ISM on the Duffing oscillator, X and U boxes, 30 s at 1e-4 s (R4 not yet met)",
+    summary="§6.2.3 / Figs. 6.5-6.6: DNN-based MPC with ISM on the Duffing oscillator, X and U boxes, 30 s at 1e-4 s (R4 does not reproduce: see the module notes)",
     config_type=DuffingMpcIsmConfig,
     run=run,
+    summarize=summarize,
 )

@@ -16,6 +16,7 @@ import dataclasses
 import functools
 import inspect
 import math
+import os
 import re
 import sys
 import textwrap
@@ -506,6 +507,16 @@ def _cmd_show(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        # the reader of our stdout went away (`dnnism-drake list | head`): not an error of ours;
+        # point stdout at devnull so that the interpreter's final flush does not raise again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+def _main(argv: list[str] | None) -> int:
     args = _build_parser().parse_args(argv)
     try:
         if args.command == "list":

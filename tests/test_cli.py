@@ -65,6 +65,15 @@ def test_bad_input_is_one_line_exit_2(args, needle, tmp_path):
     assert not (tmp_path / "x" / "metrics.json").exists()
 
 
+def test_a_closed_pipe_is_not_a_traceback():
+    """`dnnism-drake run --help | head -1`: the reader closes the pipe early; no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "dnnism_drake.cli", "run", "--help"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                                 # as `head` does, here before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 0 and "Traceback" not in err, err
+
+
 def test_show_of_a_missing_folder_is_one_line_exit_2(tmp_path):
     err = _one_line_error(cli("show", tmp_path / "nothing-here"))
     assert "metrics.json" in err

@@ -117,8 +117,85 @@ def check_ch5_dnn_ism(r: dict) -> None:
     assert dev["IDC, wrong model"] > dev["IDC, exact model"], dev
 
 
+def check_ch6_constraints(r: dict) -> None:
+    """Chapter 6 (test mode: the 1.5 s tank runs at full length, 1.5 s of the Duffing MPC/ISM, the
+    1.3 s window [14.8, 16.1] s of the planar Panda)."""
+    import math
+
+    import numpy as np
+
+    # ---- scheme C built by hand (alternative xi/alpha reading, P17(c)), §6.3.4
+    eps = r["tank_eps_sigma"]
+    assert eps == 0.05
+    assert r["tank_input_radius"] == pytest.approx(0.45 / 1.05, abs=1e-15)            # R9: 0.428571...
+    for s in ("", "_literal"):
+        assert r["tank_max_norm_u" + s] <= 0.5 + 1e-12, r["tank_max_norm_u" + s]           # R7, every sample
+        assert r["tank_max_norm_u_qp" + s] <= 0.45 / 1.05 + 1e-12, r["tank_max_norm_u_qp" + s]
+        assert r["tank_max_norm_sigma" + s] < eps, r["tank_max_norm_sigma" + s]             # R8, during learning
+        assert r["tank_qp_fallbacks" + s] == 0                                               # QP feasible throughout
+        assert r["tank_max_u_n_minus_u_qp" + s] == 0.0                                       # u_n,k = u_qp(t_k)
+        assert r["tank_max_box_violation" + s] == 0.0 and r["tank_min_barrier_X_a" + s] > 0  # Thm 6.4: x in X_a
+    # the barrier is evaluated at x (literal (6.58c)): x itself stays in X^_a on the samples
+    assert r["tank_min_robust_barrier"] >= 0.0, r["tank_min_robust_barrier"]
+    # the input constraint is active (the loop is not trivially inside the balls)
+    assert r["tank_max_norm_u_qp"] > 0.99 * 0.45 / 1.05 and r["tank_max_norm_u"] > 0.45
+    # R6 within 5 % of the barrier radius 0.275: phase 1 stops at the point of the robust boundary
+    # nearest x* = [0.8, 0.4], phase 2 at the bottom of X^_a (x2 = 0.375 - 0.275), phase 3 at x*
+    tol = 0.05 * 0.275
+    b1 = np.array(r["tank_boundary_point_nearest_ref1"])
+    assert np.linalg.norm(b1 - [0.65, 0.40]) < 0.005, b1
+    assert np.linalg.norm(np.array(r["tank_x_end_phase1"]) - b1) < tol, r["tank_x_end_phase1"]
+    assert abs(r["tank_x2_end_phase2"] - 0.10) < tol, r["tank_x2_end_phase2"]
+    assert np.linalg.norm(np.array(r["tank_x_end_phase3"]) - [0.185, 0.185]) < tol, r["tank_x_end_phase3"]
+    # P17(c): the literal xi(V) = 0.01 V leaves the tanks far from the boundary in phase 1
+    assert np.linalg.norm(np.array(r["tank_x_end_phase1_literal"]) - b1) > 0.1, r["tank_x_end_phase1_literal"]
+    # the packaged experiment (tank_cbf_qp) given the same controller is the hand-built loop
+    for s in ("", "_literal"):
+        assert r["tank_module_steps" + s] == 3000                                          # 1.5 s at 5e-4 s
+        assert r["tank_module_max_dx_vs_hand" + s] <= 1e-12 and r["tank_module_max_du_vs_hand" + s] <= 1e-12
+        assert r["tank_module_max_norm_sigma" + s] == pytest.approx(r["tank_max_norm_sigma" + s], rel=1e-9)
+        assert r["tank_module_qp_failures" + s] == 0
+
+    # ---- scheme B, duffing-mpc-ism (§6.2.3)
+    # R10: the tightening (N - 1) T_s varsigma = 0.00475 in x1, varsigma = 0.005 in x2, (10 - 0.15)/1.05
+    np.testing.assert_allclose(r["duffing_tightened_x_hi"], [1.8 - 0.00475, 1.57 - 0.005], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r["duffing_tightened_u_hi"], [9.85 / 1.05], rtol=0, atol=1e-12)
+    # R5: |u| <= 10 at every sample, x in X (on the whole run, not only after t_MPC), no failed solve
+    assert r["duffing_u_hi"] == 10.0 and r["duffing_max_abs_u"] <= 10.0, r["duffing_max_abs_u"]
+    assert r["duffing_max_state_violation"] == 0.0, r["duffing_max_state_violation"]
+    assert r["duffing_mpc_failures"] == 0
+    if r["duffing_duration"] >= 30.0:                     # full length: the plateaus of spec-ch6 §7
+        assert abs(r["duffing_x1_end_0_10"] - 0.5) < 0.05, r["duffing_x1_end_0_10"]
+        assert r["duffing_max_x1_10_20"] <= 1.8, r["duffing_max_x1_10_20"]
+        assert abs(r["duffing_x1_end_20_30"] - 0.35) < 0.05, r["duffing_x1_end_20_30"]
+    else:                                                 # short: x1 moves from 0 toward 0.5, no overshoot
+        assert 0.1 < r["duffing_x1_end_0_10"] < 0.5, r["duffing_x1_end_0_10"]
+    assert 0.0 < r["duffing_fraction_delta_1"] <= 1.0      # the MPC is used (R4 itself: reported, see the report)
+
+    # ---- scheme A, panda-planar-constrained (§6.1.4)
+    assert r["panda_failure"] is None
+    assert r["panda_threshold_reading"] == "euclidean" and r["panda_d_star"] == pytest.approx(math.sqrt(0.05))
+    # the reference leaves the box in the run (spec §7: on [15.47, 15.94] s, by up to 0.021 rad) ...
+    assert r["panda_max_ref_violation_rad"] > 0.01, r["panda_max_ref_violation_rad"]
+    # ... but the robot does not (R1), avoidance covers the reference's violation and starts near
+    # the 14.88 s the threshold d* = sqrt(0.05) predicts on the reference
+    assert r["panda_max_violation_rad"] == 0.0, r["panda_max_violation_rad"]
+    assert r["panda_min_slack_rad"] > 0.0
+    aw = r["panda_avoidance_windows"]
+    for a, b in r["panda_ref_violation_windows"]:
+        cover = [w for w in aw if w[0] <= a and w[1] >= b - 1e-3]
+        assert cover, (aw, r["panda_ref_violation_windows"])
+        assert abs(cover[0][0] - 14.88) < 0.05, cover
+    # sigma is re-anchored at every mode change (6.7); tracking is tight before the avoidance (R1)
+    assert r["panda_mode_switches"] >= 2 and r["panda_sigma_resets"] == r["panda_mode_switches"], r
+    # (the test window starts on q*(14.8) with sigma = 0: measured 7e-6 rad; the full run from t = 0,
+    # whose sigma reaches 0.12 early, measured 4.0e-3 rad)
+    small = 1e-3 if r["panda_t_start"] > 0 else 1e-2
+    assert r["panda_rms_q_err_before_avoidance"] < small, r["panda_rms_q_err_before_avoidance"]
+
+
 #: notebook stem -> (the name of the dict of figures it fills, the check of that dict)
-CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism)}
+CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

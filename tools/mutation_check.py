@@ -144,6 +144,27 @@ MUTATIONS = [
              "dnnism_drake/control/mpc_math.py",
              "np.full(m, (int(horizon) - 1) * float(period) * float(varsigma))",
              "np.full(m, int(horizon) * float(period) * float(varsigma))"),
+    # ---- Chapter 6 (issue 8)
+    Mutation("selector_strict_reversed", "selector (6.37) delta = 1 when ||sigma|| > varsigma",
+             "dnnism_drake/control/mpc_math.py",
+             "    return 1.0 if sigma_norm <= varsigma else 0.0",
+             "    return 1.0 if sigma_norm > varsigma else 0.0"),
+    Mutation("mpc_kkt_schur_sign", "KKT shortcut z = +H^-1 (g + A' lambda)",
+             "dnnism_drake/control/mpc_math.py",
+             "                return np.concatenate([-hi * (g[:k] + Ae.T.dot(lam)), np.zeros(self.nx)])",
+             "                return np.concatenate([hi * (g[:k] + Ae.T.dot(lam)), np.zeros(self.nx)])"),
+    Mutation("ecbf_drift_sign", "exponential CBF row with +f instead of -f",
+             "dnnism_drake/control/cbf_math.py",
+             "        return s * B[self.accel_row], -k1 * hd - k0 * h - s * float(f[self.accel_row]), h",
+             "        return s * B[self.accel_row], -k1 * hd - k0 * h + s * float(f[self.accel_row]), h"),
+    Mutation("avoidance_error_sign", "avoidance law on q_s - q instead of q - q_s",
+             "dnnism_drake/control/constraints_math.py",
+             "        e[:m] = x[:m] - x_s[:m]",
+             "        e[:m] = x_s[:m] - x[:m]"),
+    Mutation("dual_active_set_step_sign", "Goldfarb-Idnani partial step lam + t rr instead of lam - t rr",
+             "dnnism_drake/control/cbf_math.py",
+             "                lam = lam - t * rr",
+             "                lam = lam + t * rr"),
 ]
 
 DEFAULT_TESTS = ["tests/control", "tests/networks"]

@@ -305,7 +305,7 @@ class CbfSafetyFilter(_QpBlock):
         self.DeclareStateOutputPort("failures", self._fails)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self._prog = None
-        if config.solver == "drake" or (config.input_set == "box" and q > 1) or (config.input_set != "box" and q > 4):
+        if config.solver == "drake" or (config.input_set == "ball" and q > 4):
             self._build_program()
 
     def _build_program(self):
@@ -328,9 +328,13 @@ class CbfSafetyFilter(_QpBlock):
     def solve(self, u_nom, G, g):
         """(u, ok) of the filter QP given its rows G u >= g, on the configured path."""
         if self._prog is None:
+            # no warm start across samples: it would be state outside the Context (hard rule)
             u, ok, handled = cm.filter_closed_form(u_nom, G, g, self.config)
             if handled:
                 return u, ok
+        u_in = cm.project_input_set(np.asarray(u_nom, float), self.config)
+        if np.array_equal(u_in, u_nom) and np.all(G @ u_nom >= g):   # exact: u_nom is feasible
+            return u_in, True
         self._cost.evaluator().UpdateCoefficients(2.0 * np.eye(self.m), -2.0 * np.asarray(u_nom, float))
         if self._lin is not None:
             self._lin.evaluator().UpdateCoefficients(G, g, np.full(g.size, np.inf))

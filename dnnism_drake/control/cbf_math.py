@@ -21,8 +21,9 @@ Solvers. :func:`solve_clf_cbf_qp` is the closed form of (6.58) per active set;
 min 1/2 ||w - w0||^2 s.t. A w <= b, ||w[:m]|| <= radius with at most a few rows (both the
 Scheme C QP after the scaling w = (sqrt(r) u, sqrt(l) delta) and the filter with a ball);
 :func:`project_halfspace_ball` and :func:`project_halfspace_box` are the closed forms for
-one barrier. The general path (any number of barriers and a box) is Drake's solver in
-:mod:`dnnism_drake.control.cbf`; tests check the two agree.
+one barrier; :func:`solve_polytope_qp` is an exact dual active-set (Goldfarb-Idnani) solver for
+any number of barriers with a box or no input set. The general path (a ball with more than 4
+barriers) is Drake's solver in :mod:`dnnism_drake.control.cbf`; tests check they agree.
 
 Infeasibility (spec P17(b)): (6.58) has no slack on the CBF row, so with a poor B_hat the
 row may be unreachable inside the ball. The documented fallbacks (``fallback``):
@@ -97,7 +98,7 @@ class SuperellipseBarrierConfig:
         p: even exponent >= 2; default 2 (a ball); tank 4 [UNSURE, spec P17(d)]: a squircle.
     """
 
-    center: list = dataclasses.field(default_factory=list)
+    center: list[float] = dataclasses.field(default_factory=list)
     radius: float = _UNSET
     p: int = 2
 
@@ -399,6 +400,116 @@ def project_halfspace_box(u_nom, a, b: float, lo, hi):
     return umax, True
 
 
+def solve_polytope_qp(u_nom, G, g, lo=None, hi=None, *, warm: list | None = None, tol: float = 1e-10,
+                      max_iter: int = 100):
+    """Exact min ||u - u_nom||^2 s.t. G u >= g and lo <= u <= hi (either bound may be None).
+
+    The box is added only if the minimiser over the rows G alone leaves it (then that minimiser
+    is not feasible; otherwise it is optimal for the full problem): a filter whose torque box
+    rarely binds pays for the rows only. See :func:`_dual_active_set`.
+
+    ``warm``: an optional list, in/out: the active rows of the previous call (a guess, e.g. of
+    the previous sample), replaced by this call's. The guess is accepted only if it satisfies
+    the KKT conditions (then it is THE minimiser), so the result does not depend on it.
+
+    Returns:
+        (u, ok): ok False if the set is empty (then u is None).
+    """
+    u_nom = np.asarray(u_nom, dtype=float)
+    m = u_nom.size
+    G = np.asarray(G, dtype=float).reshape(-1, m)
+    rg = np.asarray(g, dtype=float).reshape(-1) - G @ u_nom
+    in_box = (lo is None or (u_nom >= lo).all()) and (hi is None or (u_nom <= hi).all())
+    if in_box and (rg <= tol * (1.0 + np.abs(rg))).all():
+        return u_nom.copy(), True
+    if in_box:
+        z, ok = _dual_active_set(G, rg, tol, max_iter, warm)
+        if not ok:
+            return None, False
+        u = u_nom + z
+        if (lo is None or (u >= lo).all()) and (hi is None or (u <= hi).all()):
+            return u, True
+    A, r = [G], [rg]
+    if lo is not None:
+        A.append(np.eye(m))
+        r.append(np.asarray(lo, dtype=float) - u_nom)
+    if hi is not None:
+        A.append(-np.eye(m))
+        r.append(u_nom - np.asarray(hi, dtype=float))
+    z, ok = _dual_active_set(np.vstack(A), np.concatenate(r), tol, max_iter, warm)
+    if not ok:
+        return None, False
+    u = u_nom + z
+    return np.clip(u, lo if lo is not None else -np.inf, hi if hi is not None else np.inf), True  # round-off
+
+
+def _dual_active_set(A, r, tol: float, max_iter: int, warm: list | None = None):
+    """min ||z|| s.t. A z >= r, exactly: the dual active-set method of Goldfarb and Idnani
+    (Math. Prog. 27, 1983) for the identity Hessian, written in the multipliers: with z = u - u_nom and the stacked rows A z >= r
+    (G, then the box as +-I), the minimiser is z = A_W^T lam_W for the active set W. Start at
+    z = 0, add the most violated row p, then either the full step (p becomes active) or the
+    partial step that drops the active row whose multiplier reaches 0; repeat. Finite for a
+    strictly convex QP; every iteration solves a |W| x |W| system in K = A A^T (|W| <= m), so
+    nothing of size m is touched inside the loop. u_nom feasible returns at once (the usual
+    sample of a safety filter).
+
+    Returns:
+        (z, ok): the minimiser of ||z|| over {A z >= r}; ok False if that set is empty.
+    """
+    K = A @ A.T
+    rtol = tol * (1.0 + np.abs(r))
+    if warm:                                            # KKT check of the guessed active set
+        Wg = [i for i in warm if i < r.size]
+        lam = _solve_small(K[np.ix_(Wg, Wg)], r[Wg]) if Wg else None
+        if lam is not None and (lam >= -tol).all() and (K[:, Wg] @ lam - r >= -rtol).all():
+            return A[Wg].T @ lam, True
+    W: list[int] = []
+    lam = np.zeros(0)
+    s = -r                                              # A z - r at z = 0
+    for _ in range(max_iter):
+        p = int(np.argmin(s + rtol))
+        if s[p] + rtol[p] >= 0.0:
+            if warm is not None:
+                warm[:] = W
+            return A[W].T @ lam, True
+        lam_p = 0.0
+        kpp = K[p, p]
+        while True:
+            if W:
+                rr = _solve_small(K[np.ix_(W, W)], K[W, p])
+                if rr is None:                          # dependent active normals
+                    return None, False
+                Ad = K[:, p] - K[:, W] @ rr             # A d, d = a_p - A_W^T rr
+            else:
+                rr = lam
+                Ad = K[:, p]
+            dap = float(Ad[p])
+            t2 = -float(s[p]) / dap if dap > 1e-12 * kpp else math.inf
+            t1, k = math.inf, -1
+            if W:
+                for j in range(len(W)):
+                    if rr[j] > 1e-14:
+                        tj = lam[j] / rr[j]
+                        if tj < t1:
+                            t1, k = tj, j
+            t = t2 if t2 <= t1 else t1
+            if not math.isfinite(t):
+                return None, False                      # the polytope is empty
+            if math.isfinite(t2):
+                s = s + t * Ad
+            if W:
+                lam = lam - t * rr
+            lam_p += t
+            if t2 <= t1:                                # full step: p joins W
+                W.append(p)
+                lam = np.append(lam, lam_p)
+                break
+            del W[k]                                    # partial step: k leaves W
+            lam = np.delete(lam, k)
+        s = K[:, W] @ lam - r                           # re-synchronise the slacks (z = A_W^T lam)
+    return None, False
+
+
 # ----------------------------------------------------------------------------------------------
 # Scheme C: (6.58)
 # ----------------------------------------------------------------------------------------------
@@ -653,15 +764,16 @@ class CbfFilterConfig:
         fallback: ``"nominal"`` (default: u_nom projected onto U, the filter gives up for one
             sample), ``"max_barrier_rate"`` (the input of U maximising the sum of the active
             barrier rates) or ``"hold"`` (the previous output).
-        solver: ``"closed_form"`` (one barrier: closed form; a ball with <= 4 barriers: exact
-            active set; otherwise the Drake path is used) or ``"drake"``.
+        solver: ``"closed_form"`` (one barrier: closed form; a box or no input set with any
+            number of barriers: the exact dual active set :func:`solve_polytope_qp`; a ball with
+            <= 4 barriers: exact KKT enumeration; a ball with more: the Drake path) or ``"drake"``.
         active_tol: ||u - u_nom|| above which the filter counts as active (1e-9).
     """
 
     input_set: str = "none"
     radius: float = math.inf
-    lower: list = dataclasses.field(default_factory=list)
-    upper: list = dataclasses.field(default_factory=list)
+    lower: list[float] = dataclasses.field(default_factory=list)
+    upper: list[float] = dataclasses.field(default_factory=list)
     fallback: str = "nominal"
     solver: str = "closed_form"
     active_tol: float = 1e-9
@@ -709,11 +821,12 @@ def project_input_set(u, config: CbfFilterConfig) -> np.ndarray:
     return u.copy()
 
 
-def filter_closed_form(u_nom, G, g, config: CbfFilterConfig):
+def filter_closed_form(u_nom, G, g, config: CbfFilterConfig, *, warm: list | None = None):
     """Exact filter for the small cases; returns (u, ok, handled).
 
-    handled is False when the case needs the general (Drake) solver: several barriers with
-    a box, or more than 4 barriers.
+    handled is False when the case needs the general (Drake) solver: a ball with more than
+    4 barriers. Any number of barriers with a box or no input set: :func:`solve_polytope_qp`
+    (``warm``: its active-set guess, in/out).
     """
     q = G.shape[0]
     u_nom = np.asarray(u_nom, dtype=float)
@@ -726,8 +839,14 @@ def filter_closed_form(u_nom, G, g, config: CbfFilterConfig):
             u, ok = project_halfspace_ball(u_nom, G[0], g[0],
                                            config.radius if config.input_set == "ball" else math.inf)
         return u, ok, True
-    if config.input_set != "box" and q <= 4:
-        r = config.radius if config.input_set == "ball" else math.inf
-        u, ok = solve_ball_qp(u_nom, -G, -g, u_nom.size, r)
+    if config.input_set == "ball":
+        if q > 4:
+            return None, False, False
+        u, ok = solve_ball_qp(u_nom, -G, -g, u_nom.size, config.radius)
         return u, ok, True
-    return None, False, False
+    if config.input_set == "box":
+        u, ok = solve_polytope_qp(u_nom, G, g, np.asarray(config.lower, float), np.asarray(config.upper, float),
+                                  warm=warm)
+    else:
+        u, ok = solve_polytope_qp(u_nom, G, g, warm=warm)
+    return u, ok, True

@@ -313,13 +313,14 @@ def split_selected_signals(data, controller: DnnIsmController, names) -> dict[st
 
 def connect_external_nominal(builder, nominal, controller: DnnIsmController, *, state_port=None, x_ref_port=None,
                              xdot_ref_port=None, to_controller=(), from_controller=(),
-                             where: str = "connect_external_nominal") -> None:
+                             nominal_output: str = "u_n", where: str = "connect_external_nominal") -> None:
     """Closes the loop between a nominal block (an MPC, a QP, the constrained-state law) and a
     :class:`DnnIsmController` built with ``nominal=ExternalNominalConfig()``.
 
     Connects ``state_port``, ``x_ref_port``, ``xdot_ref_port`` (when given) to the block's ``x``,
     ``x_ref``, ``xdot_ref``; the controller's ``f_hat_now`` / ``B_hat_now`` to the block's
-    ``f_hat`` / ``B_hat``; the block's ``u_n`` to the controller's ``u_n``. ``to_controller`` lists
+    ``f_hat`` / ``B_hat``; the block's ``nominal_output`` (``u_n``; ``u_qp`` for
+    :class:`~dnnism_drake.control.cbf.ClfCbfQp`) to the controller's ``u_n``. ``to_controller`` lists
     further (block output, controller input) names (e.g. ``("mode", "mode")``) and
     ``from_controller`` (controller output, block input) names (e.g. ``("sigma", "sigma")``).
     No algebraic loop: ``f_hat_now``/``B_hat_now`` do not depend on ``u_n``.
@@ -341,7 +342,7 @@ def connect_external_nominal(builder, nominal, controller: DnnIsmController, *, 
             builder.Connect(port, nominal.GetInputPort(src))
     builder.Connect(controller.GetOutputPort("f_hat_now"), nominal.GetInputPort("f_hat"))
     builder.Connect(controller.GetOutputPort("B_hat_now"), nominal.GetInputPort("B_hat"))
-    builder.Connect(nominal.GetOutputPort("u_n"), controller.GetInputPort("u_n"))
+    builder.Connect(nominal.GetOutputPort(nominal_output), controller.GetInputPort("u_n"))
     for src, dst in to_controller:
         builder.Connect(nominal.GetOutputPort(src), controller.GetInputPort(dst))
     for src, dst in from_controller:

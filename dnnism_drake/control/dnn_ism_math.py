@@ -252,6 +252,35 @@ def panda_hardware_config(**overrides) -> DnnIsmConfig:
     return dataclasses.replace(cfg, **overrides)
 
 
+def tank_config(**overrides) -> DnnIsmConfig:
+    """The §6.3.4 barrier-Lyapunov DNN-ISM of scheme C on the double tank (spec-ch6 §6.C, §8.5),
+    with field overrides.
+
+    n = m = 2 without an x1 part (``sliding.f1 = "none"``, C2 = I, (6.39)-(6.41)); Phi_hat (the
+    whole f) and Psi_hat 2 x 8 tanh with Gamma = 10 (L = [3, 9, 9, 2] and [3, 9, 9, 4]); Psi_hat
+    output bias b0 = (gamma + gamma_bar)/2 = (1/S2 + 1/S1)/2 = 45.54, the centre of the known
+    eigenvalue bounds [32.26, 58.82] of B = diag(1/S1, 1/S2) (A5.2) [ASSUMED: spec §8.6 asks for
+    b0 inside [gamma, gamma_bar]; its suggested 32 lies just below gamma and, measured, lets
+    ||sigma|| reach eps_sigma after the first reference step]; the BLF error (6.52)-(6.55) with
+    eps_sigma = 0.05 [UNSURE: inferred from the radius drop 0.325 -> 0.275 of (6.57)];
+    rho = 0.05 + 0.05 ||u_n|| constant (Thm 6.3, u_n = u_qp); weights adapting the whole run
+    (no phase-2 latch, spec §8.5); u_n from an external QP (``ExternalNominalConfig``);
+    Ts = 5e-4 s.
+    """
+    cfg = DnnIsmConfig(
+        period=5e-4, num_states=2, num_inputs=2,
+        sliding=SlidingConfig(f1="none"),
+        phi=NetworkConfig(hidden=[8, 8], learning_rate=10.0),
+        psi=NetworkConfig(hidden=[8, 8], learning_rate=10.0),
+        psi_output_bias=0.5 * (1.0 / 0.017 + 1.0 / 0.031),
+        nominal=ExternalNominalConfig(),
+        error=AdaptationErrorConfig(kind="blf", eps_sigma=0.05),
+        gain=GainConfig(rho1=0.05, rho2=0.05, law="constant"),
+        supervisor=SupervisorConfig(enabled=False),
+    )
+    return dataclasses.replace(cfg, **overrides)
+
+
 class StateLayout:
     """Named slices of the controller's flat state vector.
 

@@ -91,17 +91,17 @@ class MpcQpSolver:
         if not all(np.all(np.isfinite(a)) for a in arrays):
             return None, STATUS_FAILED, time.perf_counter() - t0
         Ad, Bd, cd = qp.model_at(arrays[0], arrays[2], arrays[3], jac_f)
-        if self.config.kkt_shortcut:
-            try:
-                zk = qp.solve_unconstrained(Ad, Bd, cd, arrays[0], arrays[1])
-            except np.linalg.LinAlgError:
-                zk = None
-            if zk is not None and np.all(np.isfinite(zk)) and qp.strictly_feasible(zk):
-                return zk, STATUS_KKT, time.perf_counter() - t0
         Aeq, beq = qp.dynamics(Ad, Bd, cd, arrays[0])
         g = qp.linear_cost(arrays[1])
         if not (np.all(np.isfinite(Aeq)) and np.all(np.isfinite(beq))):
             return None, STATUS_FAILED, time.perf_counter() - t0
+        if self.config.kkt_shortcut:
+            try:
+                zk = qp.solve_equality_only(Aeq, beq, g)
+            except np.linalg.LinAlgError:
+                zk = None
+            if zk is not None and np.all(np.isfinite(zk)) and qp.strictly_feasible(zk):
+                return zk, STATUS_KKT, time.perf_counter() - t0
         if self.rebuild:
             self._build(Aeq, beq, g)
         else:
@@ -116,7 +116,7 @@ class MpcQpSolver:
             except Exception:  # a solver error must never stop a run; counted as a failure
                 continue
             if result.is_success():
-                zsol = result.GetSolution(self.z)
+                zsol = result.get_x_val()  # the program's only variables are z, in order
                 if np.all(np.isfinite(zsol)):
                     return zsol, (STATUS_OK if k == 0 else STATUS_OK_FALLBACK_SOLVER), time.perf_counter() - t0
         return None, STATUS_FAILED, time.perf_counter() - t0

@@ -445,6 +445,21 @@ class SparseMpcQp:
         for i in range(N):
             self._Aeq[i * n:(i + 1) * n, self.nu + i * n:self.nu + (i + 1) * n] = np.eye(n)
         self._g = np.zeros(self.nz)
+        # index arrays of the -B_d blocks (every step) and -A_d blocks (steps 1..N-1) in Aeq
+        N_ = self.N
+        r = np.arange(N_)[:, None, None] * n + np.arange(n)[None, :, None]
+        self._iB = (np.broadcast_to(r, (N_, n, m)).reshape(-1),
+                    (np.arange(N_)[:, None, None] * m + np.arange(m)[None, None, :]).repeat(n, 1).reshape(-1))
+        rA = r[1:]
+        cA = self.nu + (np.arange(N_ - 1)[:, None, None] * n + np.arange(n)[None, None, :])
+        self._iA = (np.broadcast_to(rA, (N_ - 1, n, n)).reshape(-1), np.broadcast_to(cA, (N_ - 1, n, n)).reshape(-1))
+        self._ix = self.nu + np.arange(N_ * n)
+        # the (u, x) cost block: diagonal and positive definite -> Schur-complement KKT shortcut
+        Hk = self.H[:self.nu + self.nx, :self.nu + self.nx]
+        d = np.diag(Hk).copy()
+        diag = np.count_nonzero(Hk - np.diag(d)) == 0 and bool(np.all(d > 0))
+        self._h_diag = d if diag else None
+        self._h_inv = 1.0 / d if diag else None
         self._g[s0:] = float(config.slack_w1)
 
     def dynamics(self, A_d, B_d, c_d, x0) -> tuple[np.ndarray, np.ndarray]:
@@ -452,12 +467,11 @@ class SparseMpcQp:
         n, m, N = self.n, self.m, self.N
         Aeq = self._Aeq.copy()
         beq = np.tile(np.asarray(c_d, float), N)
-        for i in range(N):
-            Aeq[i * n:(i + 1) * n, i * m:(i + 1) * m] = -B_d
-            if i > 0:
-                o = self.nu + (i - 1) * n
-                Aeq[i * n:(i + 1) * n, o:o + n] = -A_d
-        beq[:n] += A_d @ np.asarray(x0, float)
+        Bd = np.asarray(B_d, float).reshape(n, m)
+        Ad = np.asarray(A_d, float).reshape(n, n)
+        Aeq[self._iB] = np.tile(-Bd.reshape(-1), N)
+        Aeq[self._iA] = np.tile(-Ad.reshape(-1), N - 1)
+        beq[:n] += Ad @ np.asarray(x0, float)
         return Aeq, beq
 
     def linear_cost(self, x_ref) -> np.ndarray:
@@ -466,9 +480,10 @@ class SparseMpcQp:
         g = self._g.copy()
         T = float(self.config.period)
         xr = np.asarray(x_ref, float)
-        for i in range(N):
-            o = self.nu + i * n
-            g[o:o + n] = -2 * ((self.P if i == N - 1 else T * self.Q) @ xr)
+        stage = -2 * ((T * self.Q) @ xr)
+        gx = np.tile(stage, N)
+        gx[(N - 1) * n:] = -2 * (self.P @ xr)
+        g[self._ix] = gx
         return g
 
     def model_at(self, x, f_hat, B_hat, jac_f=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -489,10 +504,27 @@ class SparseMpcQp:
         return np.concatenate([roll(u), roll(x), roll(s)])
 
     def solve_equality_only(self, Aeq, beq, g) -> np.ndarray:
-        """The KKT solution with every inequality dropped and s = 0 (reference for tests: equal to the
-        QP solution when no bound is active)."""
+        """The KKT solution with every inequality dropped and s = 0: equal to the QP solution
+        when it is strictly feasible (the KKT shortcut of :class:`~dnnism_drake.control.mpc.MpcQpSolver`).
+
+        With a diagonal positive-definite cost block (the usual diagonal Q, R, Pi), by the Schur
+        complement: lambda = -(A H^-1 A')^-1 (b + A H^-1 g), z = -H^-1 (g + A' lambda) (one
+        (N n) x (N n) Cholesky solve); otherwise the dense KKT system.
+        """
         k = self.nu + self.nx
-        H, Ae = self.H[:k, :k], Aeq[:, :k]
+        Ae = Aeq[:, :k]
+        if self._h_diag is not None:
+            hi = self._h_inv
+            AHi = Ae * hi
+            S = AHi.dot(Ae.T)
+            rhs = beq + AHi.dot(g[:k])
+            try:
+                cho = scipy.linalg.cho_factor(S, lower=True, check_finite=False)
+                lam = -scipy.linalg.cho_solve(cho, rhs, check_finite=False)
+                return np.concatenate([-hi * (g[:k] + Ae.T.dot(lam)), np.zeros(self.nx)])
+            except (np.linalg.LinAlgError, ValueError):
+                pass
+        H = self.H[:k, :k]
         K = np.block([[H, Ae.T], [Ae, np.zeros((Ae.shape[0], Ae.shape[0]))]])
         sol = np.linalg.solve(K, np.concatenate([-g[:k], beq]))
         return np.concatenate([sol[:k], np.zeros(self.nx)])

@@ -201,7 +201,8 @@ class SlidingConfig:
 
     Attributes:
         c1, c2: scales of C1 = c1 I and C2 = c2 I when ``C1`` / ``C2`` are empty; 1 in every
-            Ch. 5 experiment (sigma0 = (x1 - x1*) + (x2 - x2*)).
+            Ch. 5 experiment (sigma0 = (x1 - x1*) + (x2 - x2*)). c1 = 0 (>= 0 allowed) is the
+            sigma0 = C2 x2 of scheme B, (6.31); c2 > 0 (Ass. 5.4).
         C1: optional m x (n - m) matrix (nested list) overriding ``c1``.
         C2: optional m x m matrix overriding ``c2``; C2 B must be positive definite (Ass. 5.4).
         f1: ``"x2"`` = f1 is known and equal to x2 (Duffing, Panda: every experiment, spec
@@ -229,7 +230,7 @@ class SlidingConfig:
     reset_on_reference_jump: float = 0.0
 
     def validate(self, where: str = "SlidingConfig") -> None:
-        check_positive(where, "c1", self.c1)
+        check_positive(where, "c1", self.c1, allow_zero=True)
         check_positive(where, "c2", self.c2)
         if self.f1 not in F1_MODES:
             raise ConfigError(f"{where}.f1={self.f1!r}; allowed: {F1_MODES}")

@@ -109,7 +109,10 @@ def piecewise_constant_values(times, values) -> tuple[np.ndarray, np.ndarray]:
     t = as_vector(where, "times", times)
     if t[0] != 0.0 or np.any(np.diff(t) <= 0.0):
         raise ConfigError(f"{where}: times={t.tolist()!r} must start at 0 and increase strictly")
-    v = np.asarray(values, dtype=float)
+    try:
+        v = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: values={values!r} must have one row of equal size per time") from None
     if v.ndim == 1:
         v = v.reshape(-1, 1)
     v = as_matrix(where, "values", v, rows=t.size)

@@ -96,6 +96,8 @@ class LoopRun:
         wall_time_s: wall time of ``Simulator.Initialize`` + ``AdvanceTo``.
         steps: controller samples simulated; failure: the error text if the run stopped.
         t_end: the simulated time reached.
+        extra: {name: (t, (N, k) array)} of the ``extra_logs`` of the loop builder (raw
+            LogVectorOutput samples, not re-timed).
     """
 
     t: np.ndarray
@@ -113,6 +115,7 @@ class LoopRun:
     steps: int
     failure: object
     t_end: float
+    extra: dict = dataclasses.field(default_factory=dict)
 
     @property
     def q_err_norm(self) -> np.ndarray:
@@ -225,9 +228,10 @@ def collect_run(loop, root_context, *, wall_time_s: float = math.nan, failure=No
     else:
         tl, log = tc, dict(sig)
     steps = int(round(t_end / Ts)) + 1 if t_end > 0 else 0
+    extra = {k: get(k) for k in loop.loggers if k not in ("x_full", "x", "tau_applied")}
     return LoopRun(t=t, x=x, q_ref=q_ref, qd_ref=qd_ref, tc=tc, sig=sig, t_log=tl, log=log,
                    t_x_log=txl, x_log=xl, tau_applied=tau, wall_time_s=wall_time_s, steps=steps,
-                   failure=failure, t_end=t_end)
+                   failure=failure, t_end=t_end, extra=extra)
 
 
 def diverged(run: LoopRun, duration: float, sim: SimulationConfig | None = None) -> bool:

@@ -268,3 +268,29 @@ def test_clf_cbf_qp_fallback_when_the_cbf_row_is_infeasible():
     np.testing.assert_allclose(u, [-0.45 / 1.05, 0.0], atol=1e-12)
     sim.AdvanceTo(0.035)
     assert d.GetOutputPort("failures").Eval(ctx)[0] == 4
+
+
+def test_polytope_qp_matches_clarabel():
+    """The exact active set and Drake's Clarabel agree on 7 inputs, 14 rows and a box (feasible
+    and empty sets, parallel and opposing rows), to Clarabel's tolerance."""
+    rng = np.random.default_rng(0)
+    m, q = 7, 14
+    lo, hi = -np.ones(m), np.ones(m)
+    bars = [cm.StateBoundBarrier(index=0, bound=1.0, alpha=1.0)] * q
+    drake = CbfSafetyFilter(bars, cm.CbfFilterConfig(input_set="box", lower=list(lo), upper=list(hi), solver="drake"),
+                            num_states=1, num_inputs=m, period=1e-3)
+    n_ok = 0
+    for k in range(300):
+        G = rng.normal(size=(q, m))
+        g = G @ rng.uniform(-0.9, 0.9, m) - rng.exponential(0.3, q) * (k % 2) + 0.05 * (1 - k % 2) * rng.normal(size=q)
+        if k % 5 == 0:
+            G[1], g[1] = -G[0], -g[0] + rng.choice([-0.5, 0.0, 0.5])
+        un = 2.0 * rng.normal(size=m)
+        ud, okd = drake.solve(un, G, g)
+        up, okp = cm.solve_polytope_qp(un, G, g, lo, hi)
+        assert okd == okp
+        if okp:
+            n_ok += 1
+            np.testing.assert_allclose(up, ud, atol=1e-6)
+            assert np.all(G @ up >= g - 1e-9) and np.all((up >= lo) & (up <= hi))
+    assert 100 < n_ok < 300

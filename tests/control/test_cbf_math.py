@@ -190,9 +190,18 @@ def test_filter_closed_form_dispatch():
     G, g = np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([0.5, 0.5])
     u, ok, handled = cm.filter_closed_form(np.zeros(2), G, g, cfg)
     assert handled and ok and np.allclose(u, [0.5, 0.5])
-    # a box with two barriers goes to the general solver
-    cfgb = cm.CbfFilterConfig(input_set="box", lower=[-1, -1], upper=[1, 1])
-    assert not cm.filter_closed_form(np.zeros(2), G, g, cfgb)[2]
+    # a box with two barriers: the dual active set; the box binds on the second coordinate
+    cfgb = cm.CbfFilterConfig(input_set="box", lower=[-1, -1], upper=[1, 0.25])
+    u, ok, handled = cm.filter_closed_form(np.zeros(2), G, np.array([0.5, 0.0]), cfgb)
+    assert handled and ok and np.allclose(u, [0.5, 0.0])
+    G2 = np.array([[1.0, 1.0], [0.0, 1.0]])           # u1 + u2 >= 1, u2 >= 0, u2 <= 0.25 -> (0.75, 0.25)
+    u, ok, _ = cm.filter_closed_form(np.zeros(2), G2, np.array([1.0, 0.0]), cfgb)
+    assert ok and np.allclose(u, [0.75, 0.25])
+    # an empty set is reported, not solved
+    u, ok, handled = cm.filter_closed_form(np.zeros(2), np.array([[1.0, 0.0]] * 2), np.array([2.0, 0.0]), cfgb)
+    assert handled and not ok and u is None
+    # a ball with more than 4 barriers still goes to the general solver
+    assert not cm.filter_closed_form(np.zeros(2), np.ones((5, 2)), np.zeros(5), cfg)[2]
 
 
 def test_barrier_rows_state_and_position_limits():

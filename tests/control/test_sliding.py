@@ -218,3 +218,14 @@ def test_observer_form_7_10_equals_the_literal_transient_integral():
         np.testing.assert_allclose(sig[k], sigma0 - z, rtol=1e-9, atol=1e-12)
         z = z + Ts * (C1 @ (f[:2] - d[:2]) + C2 @ (f[2:] - d[2:] + (Bx - Bxh) @ val("u", t) - Bxh @ val("v_n", t)))
     assert np.max(np.abs(sig)) > 1e-3
+
+
+def test_c1_zero_is_the_scheme_b_surface_and_negative_scales_are_rejected():
+    """(6.31): sigma0 = x2 (C1 = 0, C2 = I) is allowed; c1 < 0 or c2 <= 0 names the field."""
+    C1, C2 = SlidingConfig(c1=0.0).matrices(2, 1)
+    np.testing.assert_array_equal(C1, [[0.0]])
+    np.testing.assert_array_equal(C2, [[1.0]])
+    with pytest.raises(ConfigError, match="c1=-1.0"):
+        SlidingConfig(c1=-1.0).validate()
+    with pytest.raises(ConfigError, match="c2=0.0"):
+        SlidingConfig(c2=0.0).validate()

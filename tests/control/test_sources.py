@@ -31,6 +31,7 @@ def test_piecewise_constant_reference_of_sec_5_5_1():
     ([0.0, 2.0, 1.0], [[0.0], [1.0], [2.0]], "times"),
     ([0.0, 1.0], [[0.0], [1.0], [2.0]], "values"),
     ([0.0, 1.0], [[0.0], [np.nan]], "values"),
+    ([0.0, 1.0], [[0.0, 1.0], [1.0]], "one row of equal size"),   # ragged rows: ConfigError, not numpy's
 ])
 def test_piecewise_constant_validation(times, values, name):
     with pytest.raises(ConfigError, match=name):

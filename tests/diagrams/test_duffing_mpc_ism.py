@@ -36,3 +36,18 @@ def test_short_run_metrics(tmp_path):
     assert m["max_x1_10_20"] is None and m["x1_end_20_30"] is None
     assert m["mpc_solve_ms_median"] > 0 and m["steps"] == 5000
     assert (tmp_path / "fig6_5.png").exists() and (tmp_path / "fig6_6.png").exists()
+
+
+@pytest.mark.slow
+def test_full_run_r5_and_the_measured_r4(tmp_path):
+    """30 s (§6.2.3): R5 holds (|u| <= 10, x in X after t_MPC, the x1 plateaus of spec-ch6 §7,
+    no failed solve). R4 (delta = 1 from ~0.04 s on) does not reproduce with the printed gains
+    (module notes): t_MPC is recorded, and the auxiliary law runs only on a minority of samples."""
+    m = D.run(D.DuffingMpcIsmConfig(), Results(tmp_path), progress=False)
+    assert m["mpc_failures"] == 0 and m["max_abs_u"] <= 10.0
+    assert m["max_state_violation_after_t_mpc"] in (None, 0.0)
+    assert abs(m["x1_end_0_10"] - 0.5) < 0.01
+    assert 1.5 < m["max_x1_10_20"] <= 1.8
+    assert abs(m["x1_end_20_30"] - 0.35) < 0.01
+    assert m["fraction_delta_1"] > 0.7
+    assert m["delta_zero_windows"] and m["delta_zero_windows"][0][0] > 0.1   # delta = 1 at first (P2)

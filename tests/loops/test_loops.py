@@ -154,6 +154,21 @@ def test_disturbance_reaches_the_plant_input():
                                atol=1e-15)
 
 
+def test_extra_logs_reach_the_loop_run():
+    """``extra_logs`` ports are logged at every sample and come back in ``LoopRun.extra``: the
+    plant state logged again equals ``LoopRun.x`` sample for sample."""
+    plant = DuffingPlant()
+    loop = build_dnn_ism_loop(plant, duffing_config(), [1.0], input_port=plant.GetInputPort("u"),
+                              extra_logs={"x_again": plant.GetOutputPort("x")})
+    run = simulate_loop(loop, 0.01)
+    assert set(run.extra) == {"x_again"}
+    t, x = run.extra["x_again"]
+    assert t.size == run.t.size >= 100
+    np.testing.assert_array_equal(t, run.t)
+    np.testing.assert_array_equal(x, run.x)
+    assert np.abs(x[-1]).max() > 0   # the loop moved
+
+
 # ----------------------------------------------------------------------------- the Panda
 def test_panda_loop_with_a_user_reference():
     """The Ch. 5 Panda loop from public imports with a PiecewisePolynomial q*(t): the run
