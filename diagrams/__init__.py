@@ -17,6 +17,8 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "panda-planar-constrained": ("dnnism_drake.diagrams.panda_planar_constrained:EXPERIMENT", "§6.1.4 / Fig. 6.2: DNN-ISM with time-varying box avoidance (scheme A) on the planar Panda, 20 s at 1e-4 s"),
     "tank-cbf-qp": ("dnnism_drake.diagrams.tank_cbf_qp:EXPERIMENT", "§6.3.4 / Figs. 6.8-6.10: barrier-Lyapunov DNN-ISM with the CLF/CBF-QP on the double tank, both ξ readings (P17), 1.5 s at 5e-4 s"),
     "panda-joint-limit-cbf": ("dnnism_drake.diagrams.panda_joint_limit_cbf:EXPERIMENT", "beyond Ch. 6: the 7-DoF Panda under the ISM (oracle model) with the generic CBF safety filter on u_n, q* pushed 0.2 rad past the joint-4/6 limits, 15 s at 1e-4 s"),
+    "duffing-uio": ("dnnism_drake.diagrams.duffing_uio:EXPERIMENT", "§7.4 / Fig. 7.2: ISM and DNN-ISM unknown-input observers (readings A, B, D of (7.8)) estimating an actuator fault on the Duffing oscillator, 20 s at 1e-4 s"),
+    "duffing-smc-family": ("dnnism_drake.diagrams.duffing_smc_family:EXPERIMENT", "beyond the thesis: relay, boundary-layer and super-twisting SMC (L = ρ = 0.25) vs DNN-ISM on the §5.5.1 Duffing set-up, 20 s at 1e-4 s"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

@@ -27,13 +27,13 @@ one more :class:`RunLog` (``report(config, logs, results, extra=[dnn_log])`` and
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
 from dnnism_drake.analysis import metrics as M
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
-from dnnism_drake.experiments import Experiment, advance_with_progress
+from dnnism_drake.experiments import Experiment
+from dnnism_drake.loops.sampled import SampledRun, simulate_sampled_loop
 from dnnism_drake.plants.duffing import DuffingConfig
 
 
@@ -125,21 +125,8 @@ class DuffingSmcConfig:
             raise ConfigError(f"{where}.save_every={self.save_every!r} must be an integer >= 1")
 
 
-@dataclasses.dataclass
-class RunLog:
-    """One closed-loop run, sampled at the controller's instants t_k = k Ts.
-
-    ``x[k]`` is the plant state at t_k; ``sigma[k]`` and ``u[k]`` are the controller's
-    samples computed at t_k from x(t_k) (u[k] is held on [t_k, t_k+1)).
-    """
-
-    label: str
-    t: np.ndarray
-    x: np.ndarray
-    sigma: np.ndarray
-    u: np.ndarray
-    wall_time_s: float
-    params: dict = dataclasses.field(default_factory=dict)
+#: one closed-loop run on the controller's sample times (the library's loop record)
+RunLog = SampledRun
 
 
 def sliding_gain_bound(config: DuffingSmcConfig) -> float:
@@ -152,18 +139,6 @@ def metric_window(config: DuffingSmcConfig, window=None) -> tuple[float, float]:
     """The metrics window (``config.window`` unless given), clipped to [0, duration]."""
     w = config.window if window is None else window
     return M.clip_window(w[0], w[1], config.duration)
-
-
-def window_suffix(window) -> str:
-    """The metric-name suffix of a window: [6, 20] -> "6_20", [0.2, 0.4] -> "0p2_0p4"."""
-    return f"{window[0]:g}_{window[1]:g}".replace(".", "p")
-
-
-def _held_samples(log, n_keep: int) -> np.ndarray:
-    # A log sink publishes at t_k BEFORE the discrete update at t_k, so the value recorded at
-    # t_{k+1} is the one computed at t_k: shift by one sample.
-    data = log.data()
-    return data[:, 1:n_keep + 1].T
 
 
 def simulate(config: DuffingSmcConfig, make_controller, *, label: str, progress: bool = False,
@@ -182,47 +157,18 @@ def simulate(config: DuffingSmcConfig, make_controller, *, label: str, progress:
     Returns:
         A :class:`RunLog` with samples t_k = k Ts, k = 0 .. round(duration/Ts) − 1.
     """
-    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Sine
+    from pydrake.systems.primitives import Sine
 
     from dnnism_drake.plants.duffing import DuffingPlant
 
-    builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("plant", DuffingPlant(config.plant))
-    disturbance = builder.AddNamedSystem(
-        "h", Sine(np.array([config.h_amplitude]), np.array([config.h_frequency]),
-                  np.array([config.h_phase])))
-    reference = builder.AddNamedSystem("x_ref", ConstantVectorSource(np.asarray(config.x_ref, float)))
-    controller = make_controller(builder)
-    builder.Connect(disturbance.get_output_port(0), plant.GetInputPort("h"))
-    builder.Connect(controller.GetOutputPort("u"), plant.GetInputPort("u"))
-    builder.Connect(plant.GetOutputPort("x"), controller.GetInputPort("x"))
-    builder.Connect(reference.get_output_port(), controller.GetInputPort("x_ref"))
-    Ts = config.period
-    log_x = LogVectorOutput(plant.GetOutputPort("x"), builder, Ts)
-    log_u = LogVectorOutput(controller.GetOutputPort("u"), builder, Ts)
-    log_s = LogVectorOutput(controller.GetOutputPort("sigma"), builder, Ts)
-    diagram = builder.Build()
-
-    simulator = Simulator(diagram)
-    integrator = ResetIntegratorFromFlags(simulator, config.integrator, config.max_step)
-    try:
-        integrator.set_fixed_step_mode(bool(config.fixed_step))
-    except RuntimeError:
-        raise ConfigError(f"DuffingSmcConfig.fixed_step=False: integrator {config.integrator!r} "
-                          "has no error control (fixed-step only)") from None
-    simulator.Initialize()
-    t0 = time.perf_counter()
-    advance_with_progress(simulator, config.duration, progress=progress, desc=label)
-    wall = time.perf_counter() - t0
-
-    context = simulator.get_context()
-    lx, lu, ls = (lg.FindLog(context) for lg in (log_x, log_u, log_s))
-    n = lx.num_samples() - 1  # the last log time has no "next" sample to read the held value from
-    t = lx.sample_times()[:n].copy()
-    return RunLog(label=label, t=t, x=lx.data()[:, :n].T.copy(), sigma=_held_samples(ls, n)[:, 0].copy(),
-                  u=_held_samples(lu, n)[:, 0].copy(), wall_time_s=wall, params=dict(params or {}))
+    disturbance = Sine(np.array([config.h_amplitude]), np.array([config.h_frequency]), np.array([config.h_phase]))
+    disturbance.set_name("h")
+    plant = DuffingPlant(config.plant)
+    plant.set_name("plant")
+    return simulate_sampled_loop(plant, make_controller, np.asarray(config.x_ref, float), duration=config.duration,
+                                 period=config.period, disturbance=disturbance, integrator=config.integrator,
+                                 max_step=config.max_step, fixed_step=config.fixed_step, label=label,
+                                 progress=progress, params=params, where="DuffingSmcConfig")
 
 
 def simulate_smc(config: DuffingSmcConfig, rho: float, *, progress: bool = False) -> RunLog:
@@ -242,7 +188,7 @@ def run_metrics(config: DuffingSmcConfig, log: RunLog, window=None) -> dict:
     ``max_abs_sigma_6_20`` (a DNN-ISM curve would use ``window=[15, 20]``)."""
     w = config.window if window is None else window
     t0, t1 = metric_window(config, w)
-    sfx = window_suffix(w)
+    sfx = M.window_suffix(w)
     e1 = log.x[:, 0] - config.x_ref[0]
     out = dict(log.params)
     out.update({
@@ -379,9 +325,9 @@ def add_dnn_ism_overlay(config: DuffingSmcConfig, logs: list[RunLog], results, *
     }
     dm = run_metrics(config, dnn)
     dm.update(run_metrics(config, dnn, window=list(DNN_ISM_WINDOW)))
-    key = f"max_abs_sigma_{window_suffix(list(DNN_ISM_WINDOW))}"
+    key = f"max_abs_sigma_{M.window_suffix(list(DNN_ISM_WINDOW))}"
     metrics["dnn_ism_max_abs_sigma_15_20"] = dm[key]
-    smc_max = [r[f"max_abs_sigma_{window_suffix(config.window)}"] for r in metrics["runs"]]
+    smc_max = [r[f"max_abs_sigma_{M.window_suffix(config.window)}"] for r in metrics["runs"]]
     ok = [m for m in smc_max if not math.isnan(m)]
     metrics["dnn_ism_below_every_smc"] = (bool(dm[key] < min(ok)) if ok and not math.isnan(dm[key]) else None)
     metrics["dnn_ism"] = dm

@@ -195,7 +195,83 @@ def check_ch6_constraints(r: dict) -> None:
 
 
 #: notebook stem -> (the name of the dict of figures it fills, the check of that dict)
-CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints)}
+def check_ch7_observers(r: dict) -> None:
+    """Chapter 7 (test mode: 3 s of the §7.4 observers, 0.3 s of the packaged experiment, 6.5 s of the
+    SMC family)."""
+    import math
+
+    T = r["uio_duration"]
+    # ---- §7.4 by hand: the fault reaching the plant is Delta u of §7.4; every observer starts on
+    # its surface, sigma(t0) = 0 and x_hat(t0) = x(t0) (P7-4): no reaching phase
+    assert r["uio_steps"] == round(T / 1e-4) and r["uio_max_fault_vs_profile"] == 0.0
+    assert r["uio_u_t0"] == pytest.approx(4.5, abs=1e-12)                  # u = -3 (x1 - 1.5) at x(0) = 0
+    assert set(r["uio_sigma_t0"]) == {"model", "A"}
+    assert all(v == 0.0 for v in r["uio_sigma_t0"].values()) and all(v == 0.0 for v in r["uio_xhat_t0_err"].values())
+    # model-based (S7a): the sampled sliding band. sigma_{k+1} = sigma_k + Ts (Delta u - rho sign sigma_k)
+    # with |Delta u| <= delta_bar < rho keeps |sigma| <= Ts (rho + delta_bar) = 3.25e-5 from sigma(t0) = 0,
+    # up to the O(Ts^2) mismatch between the plant's RK2 step and the observer's prediction
+    band = r["uio_sigma_band_Ts_rho_dbar"]
+    assert band == pytest.approx(1e-4 * (0.175 + 0.15), rel=1e-12)
+    assert r["uio_max_abs_sigma_model"] <= band + 1e-7, (r["uio_max_abs_sigma_model"], band)
+    assert r["uio_max_abs_sigma_model"] > 0.5 * band                                      # a real relay band
+    # T7-1 on [1, T]; v_eq_hat - Delta u is the lag of the filter (7.7) on the two sinusoids plus at
+    # most the filtered relay ripple rho Ts / mu
+    lag, ripple = r["uio_fault_err_lag_prediction"], r["uio_relay_ripple_bound"]
+    e = r["uio_rms_fault_err_model_1_T"]
+    assert e <= 0.015 and 0.98 * lag <= e <= math.hypot(lag, ripple), (e, lag, ripple)
+    assert r["uio_rms_state_err_model_1_T"] < 1e-3
+    # DNN-ISM (S7b, reading A): the untrained network pushes sigma out of the band (a learning
+    # transient well above varsigma), the weight law brings it back: |sigma| < varsigma = 1e-3 from t1 on
+    vs = r["uio_varsigma"]
+    assert vs == 1e-3 and r["uio_max_abs_sigma_A"] > 10 * vs, r["uio_max_abs_sigma_A"]
+    assert r["uio_t1_A"] is not None and r["uio_t1_A"] <= T - 0.5, r["uio_t1_A"]
+    assert r["uio_max_abs_sigma_A_last_0p5s"] < vs and r["uio_max_abs_sigma_A_last_1s"] <= 1e-2   # T7-2 level
+    # x_hat -> x (T7-5 level on the last second, and closer than on [1, T])
+    assert r["uio_rms_state_err_A_last_1s"] <= 1e-2
+    assert r["uio_rms_state_err_A_last_1s"] < r["uio_rms_state_err_A_1_T"]
+    if T < 5.0:
+        # short run: the network has not learned f2 yet, so v_eq_hat estimates the lumped unknown input
+        # Delta u + f2(x) - Phi_hat(x), not Delta u (B = 1): in the sliding mode the two differ only by
+        # the filter lag
+        assert r["uio_rms_dnn_drift_err_last_1s"] > 0.05, r["uio_rms_dnn_drift_err_last_1s"]
+        assert r["uio_rms_lumped_err_A_last_1s"] <= 0.03, r["uio_rms_lumped_err_A_last_1s"]
+        assert r["uio_rms_lumped_err_A_last_1s"] < 0.25 * r["uio_rms_fault_err_A_last_1s"], r
+    else:
+        # full length: T7-2..T7-5 on [5, 20] s (spec-ch7-8 §4.1)
+        assert r["uio_max_abs_sigma_A_5_T"] <= 1e-2 and r["uio_corr_fault_A_5_T"] >= 0.9
+        assert r["uio_rms_fault_err_A_5_T"] <= 0.10 and r["uio_rms_state_err_A_5_T"] <= 1e-2
+    # ---- the packaged experiment is the hand-built diagram, sample for sample; readings A and B
+    # give the same sigma, v_eq_hat and weights (T7-6) during the learning transient, not the same x_hat
+    assert r["module_failure"] is None
+    assert r["module_max_dx_vs_hand"] <= 1e-12 and r["module_max_dsigma_vs_hand"] <= 1e-12
+    assert r["module_max_dveq_vs_hand"] <= 1e-12
+    assert r["module_max_abs_sigma_A"] > 10 * vs
+    assert r["module_max_diff_sigma_AB"] <= 1e-10 and r["module_max_diff_veq_AB"] <= 1e-10
+    assert r["module_max_diff_weights_AB"] <= 1e-10
+    assert r["module_max_diff_xhat_AB"] > 1e-6, r["module_max_diff_xhat_AB"]
+    # ---- the SMC family on the Duffing (sigma = C (x - x*), the same for all four)
+    smc, u = r["smc_max_abs_sigma_last_1s"], r["smc_max_abs_u_last_1s"]
+    assert r["smc_sigma0_t0"] == {c: -1.25 for c in ("smc", "boundary_layer", "super_twisting", "dnn_ism")}
+    # rho = 0.25 is below |x1*(1 - x1*^2)| + |h| = 0.803 that a first-order sliding mode needs: the relay
+    # and the boundary layer stay bounded by rho and do not slide
+    assert r["smc_rho"] == 0.25 and r["smc_sliding_gain_bound"] == pytest.approx(0.803125)
+    assert r["smc_max_abs_u"]["smc"] == 0.25 and r["smc_max_abs_u"]["boundary_layer"] <= 0.25
+    assert smc["smc"] > 0.05 and smc["boundary_layer"] > 0.05, smc
+    if r["smc_duration"] >= 6.5:
+        # the STA (same L = 0.25) has reached sigma = 0 (near 5.1 s) and holds the sampled 2-sliding
+        # band O(Ts^2) = O(1e-8); its integral term supplies |u| ~ |d| >= 0.6 > rho
+        assert smc["super_twisting"] <= 1e-6, smc
+        assert smc["smc"] > 1e4 * smc["super_twisting"] and smc["boundary_layer"] > 1e4 * smc["super_twisting"]
+        assert u["super_twisting"] > 2 * r["smc_rho"], u
+    # the DNN-ISM: its integral sliding variable is 0 at t0 and practical sliding (< varsigma = 1e-3) at
+    # the end; C (x - x*) converges along the nominal dynamics, far below the relay's
+    assert r["smc_dnn_ism_sigma_ism_t0"] == 0.0
+    assert r["smc_dnn_ism_max_abs_sigma_ism_last_1s"] < 1e-3, r["smc_dnn_ism_max_abs_sigma_ism_last_1s"]
+    assert smc["dnn_ism"] < 0.1 * smc["smc"], smc
+
+
+CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
+          "ch7_observers": ("ch7", check_ch7_observers)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

@@ -51,6 +51,11 @@ def clip_window(t0: float, t1: float, t_end: float, t_start: float = 0.0) -> tup
     return max(float(t0), float(t_start)), min(float(t1), float(t_end))
 
 
+def window_suffix(window) -> str:
+    """The metric-name suffix of a window: [6, 20] -> "6_20", [0.2, 0.4] -> "0p2_0p4"."""
+    return f"{window[0]:g}_{window[1]:g}".replace(".", "p")
+
+
 def row_norms(y) -> np.ndarray:
     """Euclidean norm of each sample (row) of a time-major array; |y| for a 1-D signal."""
     y = np.asarray(y, dtype=float)

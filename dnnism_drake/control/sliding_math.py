@@ -119,21 +119,26 @@ def predicted_x2_rate(f2_hat, B_hat, u_n, out) -> np.ndarray:
     return out
 
 
-def observer_rates(phi_hat, d, B_x, B_xhat, u, v_n, p: int) -> tuple[np.ndarray, np.ndarray]:
+def observer_rates(phi_hat, d, B_x, B_xhat, u, v_n, p: int, out1=None, out2=None) -> tuple[np.ndarray, np.ndarray]:
     """(y1, y2) of the observer form (7.10): y1 = Phi_hat^[1](x) - d1,
     y2 = Phi_hat^[2](x) - d2 + (B(x) - B(x_hat)) u - B(x_hat) v_n.
 
     Args:
         phi_hat: the drift estimate at the PLANT state x (n = [Phi1; Phi2]).
         d: the observer's drift (n; reading A: Phi_hat(x), B: Phi_hat(x_hat), D: 0).
-        B_x, B_xhat: B(x) and B(x_hat) (m x m).
+        B_x, B_xhat: B(x) and B(x_hat) (m x m); pass the SAME array for a constant B (the
+            (B(x) - B(x_hat)) u term is then exactly 0 and skipped).
         u: the applied control (the observer uses u, not u + Delta u); v_n: the observer's
             nominal injection.
         p: n - m.
+        out1, out2: optional buffers (sizes n - m and m) for y1 and y2 (the hot path).
     """
     phi_hat, d = np.asarray(phi_hat, dtype=float), np.asarray(d, dtype=float)
-    y1 = phi_hat[:p] - d[:p]
-    y2 = phi_hat[p:] - d[p:] + (B_x - B_xhat) @ np.asarray(u, dtype=float) - B_xhat @ np.asarray(v_n, dtype=float)
+    y1 = np.subtract(phi_hat[:p], d[:p], out=out1)
+    y2 = np.subtract(phi_hat[p:], d[p:], out=out2)
+    if B_x is not B_xhat:
+        y2 += (B_x - B_xhat) @ np.asarray(u, dtype=float)
+    y2 -= B_xhat @ np.asarray(v_n, dtype=float)
     return y1, y2
 
 

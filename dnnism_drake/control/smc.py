@@ -19,6 +19,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from dnnism_drake.control.switching_math import boundary_layer
 from dnnism_drake.errors import ConfigError, as_matrix, check_finite, check_positive, check_positive_array
 
 
@@ -39,7 +40,8 @@ def smc_law(sigma, rho) -> np.ndarray:
 
 
 class SmcBaseline(LeafSystem):
-    """Sampled first-order SMC: σ_k = C (x_k − x*_k), u_k = −ρ sign(σ_k), held on [t_k, t_k + Ts).
+    """Sampled first-order SMC: σ_k = C (x_k − x*_k), u_k = −ρ sign(σ_k), held on [t_k, t_k + Ts);
+    or, with ``law="boundary_layer"``, u_k = −ρ σ_k / (‖σ_k‖ + ε) (5.70).
 
     .. pydrake_system::
 
@@ -61,20 +63,40 @@ class SmcBaseline(LeafSystem):
         rho: the switching gain ρ > 0, a scalar or one per component of σ (size m).
         period: the sampling period Ts > 0 [s].
         num_states: if given, C must have this many columns.
+        law: ``"sign"`` (default, the relay (2.5) per component) or ``"boundary_layer"`` (the
+            continuous approximation (5.70) of :func:`~dnnism_drake.control.switching_math.boundary_layer`,
+            on the norm of σ; ρ must then be a scalar).
+        eps_bl: the boundary-layer width ε > 0 (only for ``law="boundary_layer"``).
 
     Raises:
-        ConfigError: on a bad C, ρ, Ts or num_states (the message names the argument).
+        ConfigError: on a bad C, ρ, Ts, num_states, law or eps_bl (the message names the argument).
 
     Notes:
         sign(0) = 0: (2.5) leaves the relay undefined on σ = 0 (spec-ch2-4 §1.1); 0 is in
         its Filippov set. With a sampled relay the state chatters in a band |σ| ≲ Ts (ρ + F)
         around the surface, F the bound of |σ'| without control (a practical sliding mode,
-        Sec. 2.3.6).
+        Sec. 2.3.6). The boundary layer is a practical sliding mode too (Sec. 5.4.2): inside
+        the layer σ settles where ρ σ/(‖σ‖ + ε) balances the perturbation, not at 0.
     """
 
-    def __init__(self, C, rho, period: float, *, num_states: int | None = None):
+    LAWS = ("sign", "boundary_layer")
+
+    def __init__(self, C, rho, period: float, *, num_states: int | None = None, law: str = "sign",
+                 eps_bl: float | None = None):
         super().__init__()
         where = "SmcBaseline"
+        if law not in self.LAWS:
+            raise ConfigError(f"{where}: law={law!r} must be one of {self.LAWS}")
+        self.law = law
+        if law == "boundary_layer":
+            self.eps_bl = check_positive(where, "eps_bl", eps_bl)
+            if np.size(rho) != 1:
+                raise ConfigError(f"{where}: rho={np.asarray(rho).tolist()!r} must be a scalar for "
+                                  "law='boundary_layer' ((5.70) uses the norm of σ)")
+        elif eps_bl is not None:
+            raise ConfigError(f"{where}: eps_bl={eps_bl!r} is only used with law='boundary_layer'")
+        else:
+            self.eps_bl = None
         C = np.asarray(C, dtype=float) if np.ndim(C) != 1 else np.asarray(C, dtype=float).reshape(1, -1)
         if num_states is not None and (not isinstance(num_states, (int, np.integer)) or num_states < 1):
             raise ConfigError(f"{where}: num_states={num_states!r} must be a positive integer")
@@ -87,7 +109,7 @@ class SmcBaseline(LeafSystem):
             raise ConfigError(f"{where}: rho={np.asarray(rho).tolist()!r} must be a scalar or have size m = {m}")
         self.rho = np.full(m, rho_arr[0]) if rho_arr.size == 1 else rho_arr
         self.period = check_positive(where, "period", period)
-        self._scalar = m == 1
+        self._scalar = m == 1 and law == "sign"
         self._c_row = self.C[0].tolist()
         self._rho0 = float(self.rho[0])
         self._x = self.DeclareVectorInputPort("x", n)
@@ -116,7 +138,10 @@ class SmcBaseline(LeafSystem):
                 -self._rho0 if sigma > 0.0 else (self._rho0 if sigma < 0.0 else 0.0))
             discrete_state.get_mutable_value(self._s_state)[0] = sigma
             return
-        sigma = self.C @ (x - xr)
+        sigma = smc_sigma(self.C, x, xr)
         check_finite(self.get_name() or "SmcBaseline", context.get_time(), sigma=sigma)
-        discrete_state.set_value(self._u_state, -self.rho * np.sign(sigma))
+        if self.law == "boundary_layer":
+            discrete_state.set_value(self._u_state, boundary_layer(sigma, self._rho0, self.eps_bl))
+        else:
+            discrete_state.set_value(self._u_state, smc_law(sigma, self.rho))
         discrete_state.set_value(self._s_state, sigma)

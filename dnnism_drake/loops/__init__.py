@@ -13,6 +13,9 @@ The experiment kit of the library (what every Chapter 5 experiment is built from
   :class:`ControllerLog`, whose ``read`` returns a sampled controller's outputs on THEIR
   sample times t_k (Drake publishes before the update of the same time, so a raw log is one
   sample late; the library re-times it once);
+* one plant under one sampled state-feedback controller (:mod:`.sampled`):
+  :func:`simulate_sampled_loop` -> :class:`SampledRun` (the loop of the SMC comparisons:
+  relay, boundary layer, super-twisting, DNN-ISM on the same plant);
 * replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
   :func:`replay_frame_period`.
 
@@ -40,6 +43,7 @@ from dnnism_drake.loops.logs import (FULL_RATE_SIGNALS, ControllerLog, add_contr
                                      log_sampled_output, sample_times)
 from dnnism_drake.loops.replay import (REPLAY_CAMERA_POSITION, REPLAY_CAMERA_TARGET, add_loop_replay,
                                        replay_frame_period, save_loop_replay)
+from dnnism_drake.loops.sampled import SampledRun, simulate_sampled_loop
 from dnnism_drake.loops.simulation import (INTEGRATORS, LoopRun, SimulationConfig, collect_run, diverged,
                                            initial_state, make_simulator, save_run, simulate_loop, time_loop)
 
@@ -51,6 +55,7 @@ __all__ = [
     "ControllerLog",
     "Loop",
     "LoopRun",
+    "SampledRun",
     "SimulationConfig",
     "add_controller_loggers",
     "add_loop_replay",
@@ -69,5 +74,6 @@ __all__ = [
     "save_run",
     "set_plant_state",
     "simulate_loop",
+    "simulate_sampled_loop",
     "time_loop",
 ]
