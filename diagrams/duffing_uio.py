@@ -43,12 +43,11 @@ clipped to the run (None when the run does not reach a). Delta u_hat is the logg
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
-from dnnism_drake.errors import ConfigError, SimulationError, check_positive
-from dnnism_drake.experiments import Experiment, advance_with_progress
+from dnnism_drake.errors import ConfigError, check_positive
+from dnnism_drake.experiments import Experiment
 from dnnism_drake.experiments.registry import summary_row
 from dnnism_drake.faults.profiles import FaultProfile, chapter7_actuator_fault
 from dnnism_drake.observers.uio_math import OBSERVER_DRIFTS, UioConfig, duffing_model, duffing_uio_config
@@ -202,6 +201,8 @@ def simulate(config: DuffingUioConfig, *, progress: bool = False) -> dict:
     "wall_time_s", "failure", "t_end", "weights": {label: theta(T)}} on the sample times t_k."""
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
+    from dnnism_drake.loops import run_simulator
+
     config.validate()
     diagram, plant, observers, loggers = build(config)
     sim = Simulator(diagram)
@@ -209,14 +210,7 @@ def simulate(config: DuffingUioConfig, *, progress: bool = False) -> dict:
     if config.fixed_step:
         integ.set_fixed_step_mode(True)
     ctx = sim.get_mutable_context()
-    failure = None
-    t0 = time.perf_counter()
-    try:
-        sim.Initialize()
-        advance_with_progress(sim, config.duration, progress=progress, desc="duffing-uio")
-    except (SimulationError, RuntimeError) as err:
-        failure = f"{type(err).__name__}: {err}"
-    wall = time.perf_counter() - t0
+    wall, failure = run_simulator(sim, config.duration, progress=progress, desc="duffing-uio")
 
     def raw(name):
         lg = loggers[name].FindLog(ctx)

@@ -66,7 +66,6 @@ u_n with ±τ_max), ``replay.html`` (Meshcat, 25 frames/s; ``--set replay=false`
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
@@ -76,7 +75,7 @@ from dnnism_drake.control.gains_math import GainConfig, SupervisorConfig
 from dnnism_drake.control.nominal_math import ExternalNominalConfig, FeedbackLinearizingNominalConfig
 from dnnism_drake.control.sources_math import SinusoidalTrajectory
 from dnnism_drake.errors import ConfigError, check_positive
-from dnnism_drake.experiments import Experiment, advance_with_progress
+from dnnism_drake.experiments import Experiment
 from dnnism_drake.loops import SimulationConfig
 from dnnism_drake.plants.panda.parameters import Q_MAX, Q_MIN, TAU_MAX
 from dnnism_drake.plants.panda.references import PandaDisturbanceConfig, PandaSimReferenceConfig
@@ -303,19 +302,12 @@ def simulate(config: PandaJointLimitCbfConfig, *, progress: bool = False, replay
     (``t``; x(t_k), q*(t_k), the controller's u, σ, ρ, the nominal u_nom and the filter's
     outputs at t_k, ``filter_u`` being the u_n the controller applies). ``x0``: the initial
     plant state (default q(0) = q*(0), q̇(0) = 0, as ``panda-dnn-ism``)."""
-    from dnnism_drake.loops import collect_run, make_simulator, save_loop_replay
+    from dnnism_drake.loops import collect_run, make_simulator, run_simulator, save_loop_replay
 
     loop, parts = build(config, replay=replay_path is not None and config.replay)
     simulator = make_simulator(loop, config.simulation, x0=x0)
     ctx = simulator.get_mutable_context()
-    failure = None
-    t0 = time.perf_counter()
-    try:
-        simulator.Initialize()
-        advance_with_progress(simulator, config.duration, progress=progress, desc="panda-joint-limit-cbf")
-    except RuntimeError as err:  # SimulationError is a RuntimeError: keep the logs up to then
-        failure = f"{type(err).__name__}: {err}"
-    wall = time.perf_counter() - t0
+    wall, failure = run_simulator(simulator, config.duration, progress=progress, desc="panda-joint-limit-cbf")
     run = collect_run(loop, ctx, wall_time_s=wall, failure=failure)
     if replay_path is not None and loop.replay is not None:
         save_loop_replay(loop, replay_path)

@@ -74,7 +74,6 @@ Notes:
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 
@@ -277,23 +276,14 @@ def simulate(config: PandaPlanarConstrainedConfig, *, progress: bool = False, re
     ``critical_index`` (nominal, on their sample times), ``t_log`` and ``u_n``, ``u_r``,
     ``reset_count`` (plot rate), ``wall_time_s``, ``steps``, ``failure``, ``t_end``.
     """
-    from dnnism_drake.errors import SimulationError
-    from dnnism_drake.experiments import advance_with_progress
-    from dnnism_drake.loops import collect_run, make_simulator, save_loop_replay
+    from dnnism_drake.loops import collect_run, make_simulator, run_simulator, save_loop_replay
 
     loop, _, nlog = build(config, replay=replay_path is not None and config.replay)
     # simulate_loop, spelled out: its LoopRun does not return the nominal's log (the context is
     # local to it), so the same public steps are run here and the context is kept
     simulator = make_simulator(loop, config.simulation)
     ctx = simulator.get_mutable_context()
-    failure = None
-    t0 = time.perf_counter()
-    try:
-        simulator.Initialize()
-        advance_with_progress(simulator, config.duration, progress=progress, desc="panda-planar-constrained")
-    except (SimulationError, RuntimeError) as err:
-        failure = f"{type(err).__name__}: {err}"
-    wall = time.perf_counter() - t0
+    wall, failure = run_simulator(simulator, config.duration, progress=progress, desc="panda-planar-constrained")
     rr = collect_run(loop, ctx, wall_time_s=wall, failure=failure)
     if replay_path is not None and config.replay:
         save_loop_replay(loop, replay_path)

@@ -45,7 +45,8 @@ from dnnism_drake.loops.replay import (REPLAY_CAMERA_POSITION, REPLAY_CAMERA_TAR
                                        replay_frame_period, save_loop_replay)
 from dnnism_drake.loops.sampled import SampledRun, simulate_sampled_loop
 from dnnism_drake.loops.simulation import (INTEGRATORS, LoopRun, SimulationConfig, collect_run, diverged,
-                                           initial_state, make_simulator, save_run, simulate_loop, time_loop)
+                                           initial_state, make_simulator, run_simulator, save_run, simulate_loop,
+                                           time_loop)
 
 __all__ = [
     "FULL_RATE_SIGNALS",
@@ -69,6 +70,7 @@ __all__ = [
     "make_control_plant",
     "make_simulator",
     "replay_frame_period",
+    "run_simulator",
     "sample_times",
     "save_loop_replay",
     "save_run",

@@ -178,12 +178,24 @@ def simulate_loop(loop, duration: float, sim: SimulationConfig | None = None, *,
     A SimulationError (NaN/inf) or an integrator failure ends the run early; the logs up to
     that time are kept and ``failure`` holds the message.
     """
+    sim = SimulationConfig() if sim is None else sim
+    simulator = make_simulator(loop, sim, x0=x0, q0=q0, v0=v0)
+    wall, failure = run_simulator(simulator, duration, progress=progress, desc=desc)
+    return collect_run(loop, simulator.get_mutable_context(), wall_time_s=wall, failure=failure)
+
+
+def run_simulator(simulator, duration: float, *, progress: bool = False, desc: str = "simulating"):
+    """``Initialize`` and advance ``simulator`` to ``duration`` with a progress bar, keeping what
+    was simulated when it fails.
+
+    Returns:
+        (wall_time_s, failure): failure is None, or ``"SimulationError: ..."`` (a block's NaN/inf,
+        with its name and time) / ``"RuntimeError: ..."`` (an integrator failure); the context
+        then holds the state and the logs up to the failure.
+    """
     from dnnism_drake.errors import SimulationError
     from dnnism_drake.experiments import advance_with_progress
 
-    sim = SimulationConfig() if sim is None else sim
-    simulator = make_simulator(loop, sim, x0=x0, q0=q0, v0=v0)
-    ctx = simulator.get_mutable_context()
     failure = None
     t0 = time.perf_counter()
     try:
@@ -191,8 +203,7 @@ def simulate_loop(loop, duration: float, sim: SimulationConfig | None = None, *,
         advance_with_progress(simulator, duration, progress=progress, desc=desc)
     except (SimulationError, RuntimeError) as err:
         failure = f"{type(err).__name__}: {err}"
-    wall = time.perf_counter() - t0
-    return collect_run(loop, ctx, wall_time_s=wall, failure=failure)
+    return time.perf_counter() - t0, failure
 
 
 def time_loop(loop, duration: float, sim: SimulationConfig | None = None) -> tuple[float, np.ndarray]:
