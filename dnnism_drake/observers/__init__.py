@@ -4,12 +4,19 @@
   (7.2)-(7.7)) and the DNN-ISM UIO of Sec. 7.3 ((7.8)-(7.15)), one core
   (:class:`UioCore`, ``UioConfig.model = "known" | "dnn"``) and one LeafSystem
   (:class:`UnknownInputObserver`);
-* :mod:`.sosm_math` / :mod:`.sosm`: the bank of second-order sliding-mode UIOs of Sec. 8.3.2.
+* :mod:`.sosm_math` / :mod:`.sosm`: the second-order sliding-mode UIO of Sec. 8.3.2, vectorised over
+  channels;
+* :mod:`.residual_math` / :mod:`.residual`: the inverse-dynamics residual of Sec. 8.2
+  (:class:`InverseDynamicsPd`, :class:`AccelerationFromTorque`); :mod:`.bank`: :class:`SosmUioBank`
+  on a robot model (per-joint α, α_r/F, β, thresholds; δ̂_τ = M(q_c) δ̂_y (8.30)) and
+  :func:`raise_alpha_for_slew` for the untrackable faults (P8-1).
 
 The numerics (``*_math``) are imported here; the Drake blocks (``UnknownInputObserver``,
 ``connect_uio``, ``SosmUio``) are loaded on first use, so importing the package needs no pydrake.
 """
 
+from dnnism_drake.observers.residual_math import InverseDynamicsPdConfig, acceleration_from_torque, pd_acceleration
+from dnnism_drake.observers.sosm_math import SosmUioConfig, SosmUioLaw, sosm_switching, threshold_flags
 from dnnism_drake.observers.uio_math import (
     OBSERVER_DRIFTS,
     UIO_MODELS,
@@ -25,7 +32,9 @@ from dnnism_drake.observers.uio_math import (
     sigma_rate,
 )
 
-_DRAKE = {"UnknownInputObserver": "uio", "connect_uio": "uio", "SosmUio": "sosm"}
+_DRAKE = {"UnknownInputObserver": "uio", "connect_uio": "uio", "SosmUio": "sosm", "PdAcceleration": "residual",
+          "InverseDynamicsPd": "residual", "AccelerationFromTorque": "residual", "SosmUioBank": "bank",
+          "SosmUioBankConfig": "bank", "raise_alpha_for_slew": "bank"}
 
 
 def __getattr__(name):  # the Drake blocks import pydrake: load them lazily
@@ -37,22 +46,32 @@ def __getattr__(name):  # the Drake blocks import pydrake: load them lazily
 
 
 __all__ = [
+    "AccelerationFromTorque",
+    "InverseDynamicsPd",
+    "InverseDynamicsPdConfig",
     "OBSERVER_DRIFTS",
-    "UIO_MODELS",
+    "PdAcceleration",
     "PlantModel",
     "SosmUio",
+    "SosmUioBank",
+    "SosmUioBankConfig",
     "SosmUioConfig",
+    "SosmUioLaw",
+    "UIO_MODELS",
     "UioConfig",
     "UioCore",
     "UioLayout",
     "UioModel",
     "UnknownInputObserver",
+    "acceleration_from_torque",
     "connect_uio",
     "duffing_model",
     "duffing_uio_config",
     "fault_estimate",
+    "pd_acceleration",
     "pi_injection",
+    "raise_alpha_for_slew",
     "sigma_rate",
+    "sosm_switching",
+    "threshold_flags",
 ]
-
-from dnnism_drake.observers.sosm_math import SosmUioConfig  # noqa: E402  (helper F's SOSM UIO bank, Sec. 8.3.2)

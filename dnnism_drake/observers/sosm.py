@@ -58,8 +58,9 @@ class SosmUio(LeafSystem):
         [UNSURE] items of spec-ch7-8 §2.9 / §3.2, all config fields: α_r = 20 (F_i not given);
         Ts = 1 ms (not stated); σ2 by differencing the measured velocity (``velocity_fd``; the
         dissertation does not say how σ2 is obtained); the y read at t_k is taken as the y
-        applied on [t_(k−1), t_k) (``y_timing="applied_before"``), which is the Drake
-        sampled-data semantics when y comes from blocks updated at the same instants. The
+        applied on [t_(k−1), t_k) (``y_timing="applied_before"``, y held from the previous
+        sample); with a sampled sensor feeding both the controller and the observer the
+        matching choice is ``"applied_after"`` (see :mod:`.sosm_math`). The
         observer model (8.22) with its held input is integrated exactly (ZOH), which removes
         the O(Ts²) per-step bias of (semi-implicit) Euler.
     """

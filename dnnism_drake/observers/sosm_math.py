@@ -33,10 +33,13 @@ Discrete implementation (period Ts, one update per sample t_k; :meth:`SosmUioLaw
 5. w = α sign(σ1 + σ2|σ2|/(2α_r)) (8.25), sign(0) = 0; v += Ts w (8.28).
 
 ``y_timing`` says which interval the y read at t_k belongs to: ``"applied_before"`` (default:
-y was applied on [t_(k−1), t_k); this is what a Drake update sees when y comes from a
-controller fed by blocks updated at the same instants, e.g. a sampled sensor or a
-ZeroOrderHold) or ``"applied_after"`` (y will be applied on [t_k, t_(k+1)); the pseudo-code
-of spec §5.2 (6): y_a = y_prev, the y read at the previous sample).
+y was applied on [t_(k−1), t_k); what the update sees when y is HELD from the previous
+sample, e.g. a ZeroOrderHold in front of the plant while q_c is the plant's own state) or
+``"applied_after"`` (y will be applied on [t_k, t_(k+1)); the pseudo-code of spec §5.2 (6):
+y_a = y_prev, the y read at the previous sample). Which one matches depends on the wiring:
+when q_c comes from a sampled sensor (held x(t_(k−1))) and y is computed from that same held
+sample, the y read at t_k is the one of the NEXT interval, so ``"applied_after"`` matches
+(the Ch. 8 bank, :class:`~dnnism_drake.observers.bank.SosmUioBank`, defaults to it).
 
 State layout (a flat vector of size 7n + 1, see :data:`STATE_FIELDS`):
 ``[q_hat (n), v_hat (n), v (n), v_c_prev (n), y_prev (n), sigma1 (n), sigma2 (n), initialized (1)]``.
@@ -91,8 +94,9 @@ class SosmUioConfig:
         sigma2_mode: how σ2 = σ̇1 is obtained [UNSURE: not stated]: ``"velocity_fd"``
             (default; differences the measured velocity, P8-3), ``"sigma_fd"`` or ``"oracle"``.
         y_timing: ``"applied_before"`` (default, the y read at t_k was applied on
-            [t_(k−1), t_k): a Drake loop with a sampled controller) or ``"applied_after"``
-            (spec §5.2 (6) pseudo-code). See the module docstring.
+            [t_(k−1), t_k): y held from the previous sample) or ``"applied_after"`` (spec §5.2 (6)
+            pseudo-code; the wiring of a sampled sensor feeding both the controller and the
+            observer). See the module docstring.
     """
 
     alpha: list[float] = dataclasses.field(default_factory=lambda: [100.0])
