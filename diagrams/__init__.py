@@ -19,6 +19,7 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "panda-joint-limit-cbf": ("dnnism_drake.diagrams.panda_joint_limit_cbf:EXPERIMENT", "beyond Ch. 6: the 7-DoF Panda under the ISM (oracle model) with the generic CBF safety filter on u_n, q* pushed 0.2 rad past the joint-4/6 limits, 15 s at 1e-4 s"),
     "duffing-uio": ("dnnism_drake.diagrams.duffing_uio:EXPERIMENT", "§7.4 / Fig. 7.2: ISM and DNN-ISM unknown-input observers (readings A, B, D of (7.8)) estimating an actuator fault on the Duffing oscillator, 20 s at 1e-4 s"),
     "duffing-smc-family": ("dnnism_drake.diagrams.duffing_smc_family:EXPERIMENT", "beyond the thesis: relay, boundary-layer and super-twisting SMC (L = ρ = 0.25) vs DNN-ISM on the §5.5.1 Duffing set-up, 20 s at 1e-4 s"),
+    "panda-fd-fe3": ("dnnism_drake.diagrams.panda_fd_fe3:EXPERIMENT", "§8.4 / Fig. 8.4 / Table 8.2: FE3 acceleration faults on Panda joints 1, 3, 4, 6, bank of SOSM UIOs (π with α raised, π with α = 100, no-π), 5 s at 1 ms"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

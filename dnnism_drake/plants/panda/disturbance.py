@@ -123,3 +123,23 @@ def add_disturbance_injection(builder, panda, h_port, mode: str = "acceleration"
     builder.Connect(h_port, inv.get_input_port_desired_acceleration())
     builder.Connect(inv.get_output_port_generalized_force(), plant.get_applied_generalized_force_input_port())
     return inv
+
+
+def add_acceleration_fault(builder, panda, profile, *, name: str = "acceleration_fault"):
+    """Injects the acceleration fault δ_y(t) as the torque δ_τ = M(q) δ_y(t) with the TRUE q
+    (8.13), P8-11: an ``ActuatorFaultInjector`` whose ``fault`` output (δ_y(t), time only)
+    feeds :func:`~dnnism_drake.plants.panda.disturbance.add_disturbance_injection` in
+    ``"acceleration"`` mode (C++ ``InverseDynamics`` at [q; 0]). Returns (injector, the
+    block whose output is δ_τ).
+
+    Args:
+        builder: the DiagramBuilder holding ``panda`` (the Panda of :func:`~dnnism_drake.plants.panda.add_panda`).
+        panda: the Panda handle (its plant, ``nq``).
+        profile: a :class:`~dnnism_drake.faults.FaultProfile` δ_y(t) with one channel per joint.
+        name: the injector's name (the torque block is ``<name>_torque``).
+    """
+    from dnnism_drake.faults import ActuatorFaultInjector
+
+    inj = builder.AddNamedSystem(name, ActuatorFaultInjector(profile, size=panda.nq, name=name))
+    tau = add_disturbance_injection(builder, panda, inj.GetOutputPort("fault"), name=f"{name}_torque")
+    return inj, tau
