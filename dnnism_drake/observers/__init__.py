@@ -9,12 +9,17 @@
 * :mod:`.residual_math` / :mod:`.residual`: the inverse-dynamics residual of Sec. 8.2
   (:class:`InverseDynamicsPd`, :class:`AccelerationFromTorque`); :mod:`.bank`: :class:`SosmUioBank`
   on a robot model (per-joint α, α_r/F, β, thresholds; δ̂_τ = M(q_c) δ̂_y (8.30)) and
-  :func:`raise_alpha_for_slew` for the untrackable faults (P8-1).
+  :func:`raise_alpha_for_slew` for the untrackable faults (P8-1);
+* :mod:`.drl_math` / :mod:`.drl`: the DRL sensor-fault estimator of Sec. 8.3.1 at run time (numpy actor
+  (8.14)-(8.16) from an .npz, flags (8.18), correction (8.19)); :class:`DrlSensorFaultEstimator`.
 
 The numerics (``*_math``) are imported here; the Drake blocks (``UnknownInputObserver``,
-``connect_uio``, ``SosmUio``) are loaded on first use, so importing the package needs no pydrake.
+``connect_uio``, ``SosmUio``, ``SosmUioBank``, ``InverseDynamicsPd``, ``DrlSensorFaultEstimator``, ...)
+are loaded on first use, so importing the package needs no pydrake.
 """
 
+from dnnism_drake.observers.drl_math import (ActorWeights, actor_forward, actor_observation, correct_positions,
+                                             load_actor, save_actor, sensor_fault_flags)
 from dnnism_drake.observers.residual_math import InverseDynamicsPdConfig, acceleration_from_torque, pd_acceleration
 from dnnism_drake.observers.sosm_math import SosmUioConfig, SosmUioLaw, sosm_switching, threshold_flags
 from dnnism_drake.observers.uio_math import (
@@ -34,7 +39,7 @@ from dnnism_drake.observers.uio_math import (
 
 _DRAKE = {"UnknownInputObserver": "uio", "connect_uio": "uio", "SosmUio": "sosm", "PdAcceleration": "residual",
           "InverseDynamicsPd": "residual", "AccelerationFromTorque": "residual", "SosmUioBank": "bank",
-          "SosmUioBankConfig": "bank", "raise_alpha_for_slew": "bank"}
+          "SosmUioBankConfig": "bank", "raise_alpha_for_slew": "bank", "DrlSensorFaultEstimator": "drl"}
 
 
 def __getattr__(name):  # the Drake blocks import pydrake: load them lazily
@@ -47,6 +52,8 @@ def __getattr__(name):  # the Drake blocks import pydrake: load them lazily
 
 __all__ = [
     "AccelerationFromTorque",
+    "ActorWeights",
+    "DrlSensorFaultEstimator",
     "InverseDynamicsPd",
     "InverseDynamicsPdConfig",
     "OBSERVER_DRIFTS",
@@ -64,13 +71,19 @@ __all__ = [
     "UioModel",
     "UnknownInputObserver",
     "acceleration_from_torque",
+    "actor_forward",
+    "actor_observation",
     "connect_uio",
+    "correct_positions",
     "duffing_model",
     "duffing_uio_config",
     "fault_estimate",
+    "load_actor",
     "pd_acceleration",
     "pi_injection",
     "raise_alpha_for_slew",
+    "save_actor",
+    "sensor_fault_flags",
     "sigma_rate",
     "sosm_switching",
     "threshold_flags",
