@@ -33,7 +33,7 @@ import numpy as np
 from dnnism_drake.analysis import metrics as M
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
 from dnnism_drake.experiments import Experiment
-from dnnism_drake.loops.sampled import SampledRun, simulate_sampled_loop
+from dnnism_drake.loops.sampled import SampledRun, check_sampled_loop, simulate_sampled_loop
 from dnnism_drake.plants.duffing import DuffingConfig
 
 
@@ -107,17 +107,8 @@ class DuffingSmcConfig:
             v = getattr(self, name)
             if not math.isfinite(v):
                 raise ConfigError(f"{where}.{name}={v!r} must be finite")
-        check_positive(where, "period", self.period)
         check_positive(where, "reach_tolerance", self.reach_tolerance)
-        check_positive(where, "max_step", self.max_step)
-        if self.max_step > self.period * (1 + 1e-12):
-            raise ConfigError(f"{where}.max_step={self.max_step!r} must be <= period={self.period!r} "
-                              "(every controller sample must be an integration point)")
-        from pydrake.systems.analysis import GetIntegrationSchemes
-
-        schemes = GetIntegrationSchemes()
-        if self.integrator not in schemes:
-            raise ConfigError(f"{where}.integrator={self.integrator!r}; allowed: {schemes}")
+        check_sampled_loop(where, period=self.period, integrator=self.integrator, max_step=self.max_step)
         w = as_vector(where, "window", self.window, size=2)
         if not (0.0 <= w[0] < w[1]):
             raise ConfigError(f"{where}.window={self.window!r} must satisfy 0 <= t0 < t1")

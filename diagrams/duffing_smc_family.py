@@ -44,7 +44,7 @@ import numpy as np
 from dnnism_drake.analysis import metrics as M
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
 from dnnism_drake.experiments import Experiment, summary_row
-from dnnism_drake.loops.sampled import SampledRun, simulate_sampled_loop
+from dnnism_drake.loops.sampled import SampledRun, check_sampled_loop, simulate_sampled_loop
 from dnnism_drake.plants.duffing import DuffingConfig
 
 #: the controllers, in plot order
@@ -115,7 +115,6 @@ class DuffingSmcFamilyConfig:
                 raise ConfigError(f"{where}.controllers: {c!r} is not one of {CONTROLLERS}")
         for name in ("rho", "eps_bl", "sta_L"):
             check_positive(where, name, getattr(self, name))
-        check_positive(where, "duration", self.duration)
         as_vector(where, "x_ref", self.x_ref, size=2)
         as_vector(where, "C", self.C, size=2)
         for name in ("h_amplitude", "h_frequency", "h_phase"):
@@ -123,15 +122,8 @@ class DuffingSmcFamilyConfig:
             if not math.isfinite(v):
                 raise ConfigError(f"{where}.{name}={v!r} must be finite")
         self.plant.validate()
-        check_positive(where, "period", self.period)
-        check_positive(where, "max_step", self.max_step)
-        if self.max_step > self.period * (1 + 1e-12):
-            raise ConfigError(f"{where}.max_step={self.max_step!r} must be <= period={self.period!r} "
-                              "(every controller sample must be an integration point)")
-        from pydrake.systems.analysis import GetIntegrationSchemes
-
-        if self.integrator not in GetIntegrationSchemes():
-            raise ConfigError(f"{where}.integrator={self.integrator!r}; allowed: {GetIntegrationSchemes()}")
+        check_sampled_loop(where, period=self.period, integrator=self.integrator, max_step=self.max_step,
+                           duration=self.duration)
         w = as_vector(where, "window", self.window, size=2)
         if not (0.0 <= w[0] < w[1]):
             raise ConfigError(f"{where}.window={self.window!r} must satisfy 0 <= t0 < t1")

@@ -323,6 +323,7 @@ class CbfSafetyFilter(_QpBlock):
             bc[0] = cfg.radius
             prog.AddLorentzConeConstraint(Ac, bc, u)
         self._prog, self._u, self._solver = prog, u, ClarabelSolver()
+        self._H = 2.0 * np.eye(m)                       # the cost's constant Hessian
         self._opts = clarabel_options()
 
     def solve(self, u_nom, G, g):
@@ -335,7 +336,7 @@ class CbfSafetyFilter(_QpBlock):
         u_in = cm.project_input_set(np.asarray(u_nom, float), self.config)
         if np.array_equal(u_in, u_nom) and np.all(G @ u_nom >= g):   # exact: u_nom is feasible
             return u_in, True
-        self._cost.evaluator().UpdateCoefficients(2.0 * np.eye(self.m), -2.0 * np.asarray(u_nom, float))
+        self._cost.evaluator().UpdateCoefficients(self._H, -2.0 * np.asarray(u_nom, float))
         if self._lin is not None:
             self._lin.evaluator().UpdateCoefficients(G, g, np.full(g.size, np.inf))
         try:

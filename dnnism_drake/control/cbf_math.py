@@ -400,17 +400,13 @@ def project_halfspace_box(u_nom, a, b: float, lo, hi):
     return umax, True
 
 
-def solve_polytope_qp(u_nom, G, g, lo=None, hi=None, *, warm: list | None = None, tol: float = 1e-10,
+def solve_polytope_qp(u_nom, G, g, lo=None, hi=None, *, tol: float = 1e-10,
                       max_iter: int = 100):
     """Exact min ||u - u_nom||^2 s.t. G u >= g and lo <= u <= hi (either bound may be None).
 
     The box is added only if the minimiser over the rows G alone leaves it (then that minimiser
     is not feasible; otherwise it is optimal for the full problem): a filter whose torque box
     rarely binds pays for the rows only. See :func:`_dual_active_set`.
-
-    ``warm``: an optional list, in/out: the active rows of the previous call (a guess, e.g. of
-    the previous sample), replaced by this call's. The guess is accepted only if it satisfies
-    the KKT conditions (then it is THE minimiser), so the result does not depend on it.
 
     Returns:
         (u, ok): ok False if the set is empty (then u is None).
@@ -423,7 +419,7 @@ def solve_polytope_qp(u_nom, G, g, lo=None, hi=None, *, warm: list | None = None
     if in_box and (rg <= tol * (1.0 + np.abs(rg))).all():
         return u_nom.copy(), True
     if in_box:
-        z, ok = _dual_active_set(G, rg, tol, max_iter, warm)
+        z, ok = _dual_active_set(G, rg, tol, max_iter)
         if not ok:
             return None, False
         u = u_nom + z
@@ -436,14 +432,14 @@ def solve_polytope_qp(u_nom, G, g, lo=None, hi=None, *, warm: list | None = None
     if hi is not None:
         A.append(-np.eye(m))
         r.append(u_nom - np.asarray(hi, dtype=float))
-    z, ok = _dual_active_set(np.vstack(A), np.concatenate(r), tol, max_iter, warm)
+    z, ok = _dual_active_set(np.vstack(A), np.concatenate(r), tol, max_iter)
     if not ok:
         return None, False
     u = u_nom + z
     return np.clip(u, lo if lo is not None else -np.inf, hi if hi is not None else np.inf), True  # round-off
 
 
-def _dual_active_set(A, r, tol: float, max_iter: int, warm: list | None = None):
+def _dual_active_set(A, r, tol: float, max_iter: int):
     """min ||z|| s.t. A z >= r, exactly: the dual active-set method of Goldfarb and Idnani
     (Math. Prog. 27, 1983) for the identity Hessian, written in the multipliers: with z = u - u_nom and the stacked rows A z >= r
     (G, then the box as +-I), the minimiser is z = A_W^T lam_W for the active set W. Start at
@@ -458,19 +454,12 @@ def _dual_active_set(A, r, tol: float, max_iter: int, warm: list | None = None):
     """
     K = A @ A.T
     rtol = tol * (1.0 + np.abs(r))
-    if warm:                                            # KKT check of the guessed active set
-        Wg = [i for i in warm if i < r.size]
-        lam = _solve_small(K[np.ix_(Wg, Wg)], r[Wg]) if Wg else None
-        if lam is not None and (lam >= -tol).all() and (K[:, Wg] @ lam - r >= -rtol).all():
-            return A[Wg].T @ lam, True
     W: list[int] = []
     lam = np.zeros(0)
     s = -r                                              # A z - r at z = 0
     for _ in range(max_iter):
         p = int(np.argmin(s + rtol))
         if s[p] + rtol[p] >= 0.0:
-            if warm is not None:
-                warm[:] = W
             return A[W].T @ lam, True
         lam_p = 0.0
         kpp = K[p, p]
@@ -821,12 +810,11 @@ def project_input_set(u, config: CbfFilterConfig) -> np.ndarray:
     return u.copy()
 
 
-def filter_closed_form(u_nom, G, g, config: CbfFilterConfig, *, warm: list | None = None):
+def filter_closed_form(u_nom, G, g, config: CbfFilterConfig):
     """Exact filter for the small cases; returns (u, ok, handled).
 
     handled is False when the case needs the general (Drake) solver: a ball with more than
-    4 barriers. Any number of barriers with a box or no input set: :func:`solve_polytope_qp`
-    (``warm``: its active-set guess, in/out).
+    4 barriers. Any number of barriers with a box or no input set: :func:`solve_polytope_qp`.
     """
     q = G.shape[0]
     u_nom = np.asarray(u_nom, dtype=float)
@@ -845,8 +833,7 @@ def filter_closed_form(u_nom, G, g, config: CbfFilterConfig, *, warm: list | Non
         u, ok = solve_ball_qp(u_nom, -G, -g, u_nom.size, config.radius)
         return u, ok, True
     if config.input_set == "box":
-        u, ok = solve_polytope_qp(u_nom, G, g, np.asarray(config.lower, float), np.asarray(config.upper, float),
-                                  warm=warm)
+        u, ok = solve_polytope_qp(u_nom, G, g, np.asarray(config.lower, float), np.asarray(config.upper, float))
     else:
-        u, ok = solve_polytope_qp(u_nom, G, g, warm=warm)
+        u, ok = solve_polytope_qp(u_nom, G, g)
     return u, ok, True

@@ -47,6 +47,17 @@ from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, DnnIsmCore
 from dnnism_drake.errors import ConfigError
 
 
+
+def own_context(system, context):
+    """``system``'s own context, given its own context or the root (diagram) context of a
+    Diagram that contains it (for the ``get_*`` accessors of the controller and observer blocks)."""
+    try:
+        system.ValidateContext(context)
+        return context
+    except RuntimeError:
+        return system.GetMyContextFromRoot(context)
+
+
 class DnnIsmController(LeafSystem):
     """Sampled DNN-ISM (schemes S1/S3, with S0 = oracle mode), eqs. (5.39)-(5.49), (5.60), (5.71)/(5.73).
 
@@ -235,17 +246,9 @@ class DnnIsmController(LeafSystem):
         discrete_state.get_mutable_value(self._g_u)[:] = buf[self.core.layout.u]
 
     # ---------------------------------------------------------------- helpers
-    def _own_context(self, context):
-        """This system's context, given its own context or the root (diagram) context."""
-        try:
-            self.ValidateContext(context)
-            return context
-        except RuntimeError:
-            return self.GetMyContextFromRoot(context)
-
     def get_state_vector(self, context) -> np.ndarray:
         """The controller's full flat state (core layout) from ``context`` (a copy)."""
-        ctx = self._own_context(context)
+        ctx = own_context(self, context)
         nsig = self._nsig
         s = np.empty(self.core.layout.size)
         s[:nsig] = ctx.get_discrete_state(self._g_sig).get_value()
@@ -254,7 +257,7 @@ class DnnIsmController(LeafSystem):
 
     def set_state_vector(self, context, state) -> None:
         """Writes a full flat state (core layout) into ``context`` (own or root context)."""
-        ctx = self._own_context(context)
+        ctx = own_context(self, context)
         state = np.asarray(state, dtype=float)
         L = self.core.layout
         if state.shape != (L.size,):

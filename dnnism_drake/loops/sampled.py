@@ -59,6 +59,29 @@ def _held_samples(log, n_keep: int) -> np.ndarray:
     return log.data()[:, 1:n_keep + 1].T
 
 
+def check_sampled_loop(where: str, *, period: float, integrator: str, max_step: float | None = None,
+                       duration: float | None = None) -> float:
+    """Validates the timing of a sampled loop; returns the integrator step (``max_step`` or ``period``).
+
+    Raises:
+        ConfigError: a non-positive period, max_step or duration, max_step > period (every sample
+            must be an integration point), or an unknown integration scheme; the message names
+            ``where`` and the field.
+    """
+    from pydrake.systems.analysis import GetIntegrationSchemes
+
+    if duration is not None:
+        check_positive(where, "duration", duration)
+    Ts = check_positive(where, "period", period)
+    step = Ts if max_step is None else check_positive(where, "max_step", max_step)
+    if step > Ts * (1 + 1e-12):
+        raise ConfigError(f"{where}: max_step={max_step!r} must be <= period={period!r} (every controller "
+                          "sample must be an integration point)")
+    if integrator not in GetIntegrationSchemes():
+        raise ConfigError(f"{where}: integrator={integrator!r}; allowed: {GetIntegrationSchemes()}")
+    return step
+
+
 def simulate_sampled_loop(plant, make_controller, x_ref, *, duration: float, period: float,
                           disturbance=None, integrator: str = "runge_kutta2", max_step: float | None = None,
                           fixed_step: bool = True, label: str = "", progress: bool = False,
@@ -94,20 +117,14 @@ def simulate_sampled_loop(plant, make_controller, x_ref, *, duration: float, per
             scheme without error control asked to run with ``fixed_step=False``, or an x_ref of
             the wrong size.
     """
-    from pydrake.systems.analysis import GetIntegrationSchemes, ResetIntegratorFromFlags, Simulator
+    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
     from pydrake.systems.framework import DiagramBuilder, OutputPort
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
     from dnnism_drake.experiments import advance_with_progress
 
-    check_positive(where, "duration", duration)
-    Ts = check_positive(where, "period", period)
-    step = Ts if max_step is None else check_positive(where, "max_step", max_step)
-    if step > Ts * (1 + 1e-12):
-        raise ConfigError(f"{where}: max_step={max_step!r} must be <= period={period!r} (every controller "
-                          "sample must be an integration point)")
-    if integrator not in GetIntegrationSchemes():
-        raise ConfigError(f"{where}: integrator={integrator!r}; allowed: {GetIntegrationSchemes()}")
+    step = check_sampled_loop(where, period=period, integrator=integrator, max_step=max_step, duration=duration)
+    Ts = float(period)
 
     builder = DiagramBuilder()
     plant = builder.AddNamedSystem(plant.get_name() or "plant", plant)

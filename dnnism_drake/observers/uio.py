@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from dnnism_drake.control.dnn_ism import own_context
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.observers.uio_math import UioConfig, UioCore
 
@@ -133,16 +134,9 @@ class UnknownInputObserver(LeafSystem):
         discrete_state.get_mutable_value(self._g_int)[:] = buf[nsig:]
 
     # ---------------------------------------------------------------- helpers
-    def _own_context(self, context):
-        try:
-            self.ValidateContext(context)
-            return context
-        except RuntimeError:
-            return self.GetMyContextFromRoot(context)
-
     def get_state_vector(self, context) -> np.ndarray:
         """The observer's full flat state (core layout) from its own or the root context (a copy)."""
-        ctx = self._own_context(context)
+        ctx = own_context(self, context)
         return np.concatenate([ctx.get_discrete_state(self._g_sig).get_value(),
                                ctx.get_discrete_state(self._g_int).get_value()])
 
