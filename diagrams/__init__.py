@@ -20,6 +20,9 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "duffing-uio": ("dnnism_drake.diagrams.duffing_uio:EXPERIMENT", "§7.4 / Fig. 7.2: ISM and DNN-ISM unknown-input observers (readings A, B, D of (7.8)) estimating an actuator fault on the Duffing oscillator, 20 s at 1e-4 s"),
     "duffing-smc-family": ("dnnism_drake.diagrams.duffing_smc_family:EXPERIMENT", "beyond the thesis: relay, boundary-layer and super-twisting SMC (L = ρ = 0.25) vs DNN-ISM on the §5.5.1 Duffing set-up, 20 s at 1e-4 s"),
     "panda-fd-fe3": ("dnnism_drake.diagrams.panda_fd_fe3:EXPERIMENT", "§8.4 / Fig. 8.4 / Table 8.2: FE3 acceleration faults on Panda joints 1, 3, 4, 6, bank of SOSM UIOs (π with α raised, π with α = 100, no-π), 5 s at 1 ms"),
+    "panda-fd-fe4": ("dnnism_drake.diagrams.panda_fd_fe4:EXPERIMENT", "§8.4 / Fig. 8.5 / Table 8.3: FE4 constant sensor faults on Panda joints 2 and 6, DRL sensor-fault estimator with correction (8.19) and the SOSM UIO bank, 5 s at 1 ms"),
+    "panda-fd-fe5": ("dnnism_drake.diagrams.panda_fd_fe5:EXPERIMENT", "§8.4 / Fig. 8.6 / Table 8.4: FE5 mixed faults on the Panda (sensor + acceleration on joint 1, acceleration on joint 7), DRL estimator and SOSM UIO bank (π with α raised, π with α = 100, no-π), 5 s at 1 ms"),
+    "train-sensor-fault-agent": ("dnnism_drake.diagrams.train_sensor_fault_agent:EXPERIMENT", "§8.3.1 / Alg. 3 / Fig. 8.3: TD3 (stable-baselines3) training of the DRL sensor-fault estimator over a Drake trajectory bank, with a supervised baseline; short by default (--set td3.total_timesteps=800000 for the committed actor)"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

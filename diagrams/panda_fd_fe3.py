@@ -1,7 +1,9 @@
 """``panda-fd-fe3``: scenario FE3 of §8.4 (Fig. 8.4, Table 8.2): acceleration faults on joints 1, 3, 4, 6.
 
 spec-ch7-8 §2.6, §2.7, §2.9, §3.2, §4.2, P8-1. FE3 has no sensor faults, so the DRL sensor-fault
-estimator of Fig. 8.2 is not in the loop (δ̂_q ≡ 0, f_s ≡ 0, q_c = q̃): the loop is
+estimator of Fig. 8.2 is not in the loop (δ̂_q ≡ 0, f_s ≡ 0, q_c = q̃). The loop is the one FE3,
+FE4 and FE5 share, :func:`~dnnism_drake.loops.fault_diagnosis.build_fault_diagnosis_loop` with
+``actor: none`` (:meth:`PandaFdFe3Config.loop_config`):
 
 * the Panda of App. C.3 (our continuous MultibodyPlant, gravity and friction off, no torque
   clamp), started at q_ready;
@@ -58,6 +60,7 @@ from dnnism_drake.errors import ConfigError, check_positive
 from dnnism_drake.experiments import Experiment
 from dnnism_drake.experiments.registry import summary_row
 from dnnism_drake.faults.profiles import FaultProfile, chapter8_fault_scenario
+from dnnism_drake.loops.fault_diagnosis import Q_STEP, FaultDiagnosisLoopConfig, loop_fields
 from dnnism_drake.observers.bank import SosmUioBankConfig
 
 N = 7
@@ -71,8 +74,6 @@ READINGS = {"pi": ("pi", True, ""), "pi_alpha100": ("pi", False, "_pi_alpha100")
 READING_KEYS = ("rms_accel_fault_err", "rms_accel_fault_err_full", "rms_torque_fault_err", "flag_rate",
                 "flag_rate_faulty", "false_flag_rate_healthy", "false_flag_rate_healthy_max", "flag_rate_expected",
                 "rms_ratio_to_table", "slew_rate_bound", "alpha")
-#: spec §3.2: q* = q_ready + this [UNSURE: q* not given].
-Q_STEP = [0.3, 0.2, -0.3, 0.3, 0.2, -0.2, 0.3]
 
 
 @dataclasses.dataclass
@@ -124,39 +125,22 @@ class PandaFdFe3Config:
 
     def validate(self) -> None:
         where = "PandaFdFe3Config"
-        check_positive(where, "duration", self.duration)
-        check_positive(where, "period", self.period)
-        self.bank.validate(N, f"{where}.bank")
-        if abs(self.bank.period - self.period) > 1e-12 * self.period:
-            raise ConfigError(f"{where}: bank.period={self.bank.period!r} must equal period={self.period!r}")
-        q = np.asarray(self.q_step, dtype=float).reshape(-1)
-        if q.size != N or not np.all(np.isfinite(q)):
-            raise ConfigError(f"{where}.q_step={self.q_step!r} must be {N} finite angles")
-        self.pd_config(np.zeros(N)).validate(N, f"{where}")
-        check_positive(where, "noise_amplitude", self.noise_amplitude, allow_zero=True)
-        check_positive(where, "velocity_noise_amplitude", self.velocity_noise_amplitude, allow_zero=True)
-        if not isinstance(self.noise_seed, int) or self.noise_seed < 0:
-            raise ConfigError(f"{where}.noise_seed={self.noise_seed!r} must be an integer >= 0")
+        self.loop_config().validate(where)
         if not self.readings or len(set(self.readings)) != len(self.readings) or \
                 any(r not in READINGS for r in self.readings):
             raise ConfigError(f"{where}.readings={self.readings!r} must list distinct values of {tuple(READINGS)}")
         if not float(self.slew_margin) >= 1.0:
             raise ConfigError(f"{where}.slew_margin={self.slew_margin!r} must be >= 1")
         check_positive(where, "window_start", self.window_start, allow_zero=True)
-        check_positive(where, "max_step", self.max_step)
-        check_positive(where, "accuracy", self.accuracy)
-        from pydrake.systems.analysis import GetIntegrationSchemes
-
-        if self.integrator not in GetIntegrationSchemes():
-            raise ConfigError(f"{where}.integrator={self.integrator!r}; allowed: {GetIntegrationSchemes()}")
         if int(self.save_every) != self.save_every or self.save_every < 1:
             raise ConfigError(f"{where}.save_every={self.save_every!r} must be an integer >= 1")
 
-    def pd_config(self, q_ready):
-        from dnnism_drake.observers.residual_math import InverseDynamicsPdConfig
+    def loop_config(self) -> FaultDiagnosisLoopConfig:
+        """The shared loop's config: this config's loop fields, no DRL estimator (δ̂_q ≡ 0)."""
+        return FaultDiagnosisLoopConfig(**loop_fields(self), actor="none")
 
-        q_des = np.asarray(q_ready, dtype=float) + np.asarray(self.q_step, dtype=float)
-        return InverseDynamicsPdConfig(kp=list(self.kp), kd=list(self.kd), q_des=q_des.tolist())
+    def pd_config(self, q_ready):
+        return self.loop_config().pd_config(q_ready)
 
 
 def fault_profile(variant: str) -> FaultProfile:
@@ -183,56 +167,12 @@ def bank_config(config: PandaFdFe3Config, reading: str):
 
 def build(config: PandaFdFe3Config, variant: str, banks: dict):
     """The FE3 loop of one fault variant with one bank per entry of ``banks`` ({label: bank
-    config}). Returns (diagram, panda, loggers): ``loggers["x"]``, ``["delta_tau"]`` are
-    VectorLogSinks (continuous signals, exact at t_k); ``["q_c"]`` and ``["bank_<label>"]`` are
-    :class:`~dnnism_drake.loops.ControllerLog` (re-timed samples)."""
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Demultiplexer, LogVectorOutput, Multiplexer
+    config}): :func:`~dnnism_drake.loops.fault_diagnosis.build_fault_diagnosis_loop` without the
+    DRL estimator. Returns the :class:`~dnnism_drake.loops.fault_diagnosis.FaultDiagnosisLoop`."""
+    from dnnism_drake.loops.fault_diagnosis import build_fault_diagnosis_loop
 
-    from dnnism_drake.faults import SensorFaultInjector
-    from dnnism_drake.loops import log_sampled_output, make_control_plant
-    from dnnism_drake.observers.bank import SosmUioBank
-    from dnnism_drake.observers.residual import InverseDynamicsPd
-    from dnnism_drake.plants.panda.disturbance import add_acceleration_fault
-    from dnnism_drake.plants.panda import PandaConfig, add_panda
-
-    Ts = float(config.period)
-    pcfg = PandaConfig(collision_geometry=False, effort_limits=False)
-    b = DiagramBuilder()
-    panda = add_panda(b, pcfg)
-    model = make_control_plant(pcfg)
-    ctrl = b.AddNamedSystem("controller", InverseDynamicsPd(model, config.pd_config(panda.q_ready)))
-    split = b.AddNamedSystem("state_split", Demultiplexer([N, N]))
-    b.Connect(panda.state_output, split.get_input_port(0))
-    zero = FaultProfile()     # FE3: no sensor fault
-    q_sens = b.AddNamedSystem("position_sensor", SensorFaultInjector(
-        zero, period=Ts, size=N, noise_amplitude=config.noise_amplitude, seed=config.noise_seed,
-        name="position_sensor"))
-    v_sens = b.AddNamedSystem("velocity_sensor", SensorFaultInjector(
-        zero, period=Ts, size=N, noise_amplitude=config.velocity_noise_amplitude, seed=config.noise_seed + 1,
-        name="velocity_sensor"))
-    b.Connect(split.get_output_port(0), q_sens.get_input_port(0))
-    b.Connect(split.get_output_port(1), v_sens.get_input_port(0))
-    q_c, v_c = q_sens.GetOutputPort("y_meas"), v_sens.GetOutputPort("y_meas")
-    b.Connect(q_c, ctrl.GetInputPort("q"))
-    b.Connect(v_c, ctrl.GetInputPort("v"))
-    b.Connect(ctrl.GetOutputPort("tau"), panda.actuation_input)
-    _, tau_block = add_acceleration_fault(b, panda, fault_profile(variant))
-    loggers = {"x": LogVectorOutput(panda.state_output, b, Ts),
-               "delta_tau": LogVectorOutput(tau_block.get_output_port_generalized_force(), b, Ts),
-               "q_c": log_sampled_output(b, q_c, Ts, name="log_q_c")}
-    cols = {"delta_y_hat": slice(0, N), "flags": slice(N, 2 * N), "delta_tau_hat": slice(2 * N, 3 * N)}
-    for label, bcfg in banks.items():
-        bank = b.AddNamedSystem(f"bank_{label}", SosmUioBank(model, bcfg, name=f"bank_{label}"))
-        b.Connect(q_c, bank.GetInputPort("q_c"))
-        b.Connect(v_c, bank.GetInputPort("v_c"))
-        b.Connect(ctrl.GetOutputPort("y"), bank.GetInputPort("y"))
-        mux = b.AddNamedSystem(f"bank_{label}_signals", Multiplexer([N, N, N]))
-        for k, port in enumerate(cols):
-            b.Connect(bank.GetOutputPort(port), mux.get_input_port(k))
-        loggers[f"bank_{label}"] = log_sampled_output(b, mux.get_output_port(0), Ts, columns=cols,
-                                                      name=f"log_bank_{label}")
-    return b.Build(), panda, loggers
+    return build_fault_diagnosis_loop(config.loop_config(), chapter8_fault_scenario("FE3", variant=variant),
+                                      banks=banks)
 
 
 def _runs(config: PandaFdFe3Config) -> dict:
@@ -247,8 +187,6 @@ def simulate(config: PandaFdFe3Config, *, progress: bool = False) -> dict:
     """Runs one simulation per fault variant. Returns {"runs": {variant: {"t", "x", "q_c",
     "delta_y", "delta_tau", "banks": {reading: {signal: array}}, "wall_time_s", "failure",
     "t_end"}}, "alpha": {reading: α list}} on the sample times t_k."""
-    from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-
     from dnnism_drake.loops import run_simulator
 
     config.validate()
@@ -256,27 +194,12 @@ def simulate(config: PandaFdFe3Config, *, progress: bool = False) -> dict:
     for variant, labels in _runs(config).items():
         banks = {lab: bank_config(config, lab) for lab in labels}
         alphas.update({lab: [float(a) for a in c.resolve(N)["alpha"]] for lab, c in banks.items()})
-        diagram, panda, loggers = build(config, variant, banks)
-        sim = Simulator(diagram)
-        integ = ResetIntegratorFromFlags(sim, config.integrator, config.max_step)
-        integ.set_target_accuracy(config.accuracy)
-        ctx = sim.get_mutable_context()
+        loop = build(config, variant, banks)
+        sim = loop.make_simulator()
         wall, failure = run_simulator(sim, config.duration, progress=progress, desc=f"panda-fd-fe3 ({variant})")
-        xl = loggers["x"].FindLog(ctx)
-        tx, x = xl.sample_times().copy(), xl.data().T.copy()
-        dtau = loggers["delta_tau"].FindLog(ctx).data().T.copy()
-        tq, q_c = loggers["q_c"].read(ctx)
-        n = min(tx.size, tq.size)
-        banks_out = {}
-        for lab in labels:
-            tb, sig = loggers[f"bank_{lab}"].read(ctx)
-            n = min(n, tb.size)
-            banks_out[lab] = sig
-        t = tx[:n]
-        out[variant] = {"t": t, "x": x[:n], "q_c": q_c["value"][:n], "delta_y": fault_profile(variant).values(t),
-                        "delta_tau": dtau[:n],
-                        "banks": {lab: {k: a[:n] for k, a in s.items()} for lab, s in banks_out.items()},
-                        "wall_time_s": wall, "failure": failure, "t_end": ctx.get_time()}
+        r = loop.collect(sim.get_context(), wall_time_s=wall, failure=failure)
+        out[variant] = {"t": r.t, "x": r.x, "q_c": r.q_c, "delta_y": r.delta_y, "delta_tau": r.delta_tau,
+                        "banks": r.banks, "wall_time_s": r.wall_time_s, "failure": r.failure, "t_end": r.t_end}
     return {"runs": out, "alpha": alphas}
 
 

@@ -149,3 +149,17 @@ def test_panda_model_references_no_remote_resource():
         uris = [(e.tag, k, v) for e in elements for k, v in e.attrib.items() if "://" in v or k == "filename"]
         assert not uris, uris[:5]
         assert "package://" not in text   # not even in a comment
+
+
+def test_rl_extra_is_the_cpu_torch_and_sb3():
+    """The ``rl`` extra (installed by ``make test``): torch 2.13.0, the CPU build (a plain ``torch``
+    requirement pulls a multi-GB CUDA build), gymnasium and stable-baselines3 working together."""
+    torch = pytest.importorskip("torch")
+    import gymnasium
+    import stable_baselines3  # noqa: F401
+
+    assert torch.__version__.split("+")[0] == "2.13.0", torch.__version__
+    assert torch.version.cuda is None, f"a CUDA build of torch is installed ({torch.version.cuda})"
+    env = gymnasium.make("Pendulum-v1")
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (3,)

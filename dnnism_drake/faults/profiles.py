@@ -265,3 +265,149 @@ def chapter8_fault_scenario(name: str, *, variant: str = "pi", num_joints: int =
                  sinusoid_term(_joint(n, 7, 5.0), 12.0 * k, onset=3.0)]
     return FaultScenario(name=name, sensor=FaultProfile(terms=list(sensor)),
                          acceleration=FaultProfile(terms=list(accel)))
+
+
+# ---------------------------------------------------------------- YAML-editable scenarios
+
+FAULT_ENTRY_KINDS = ("sensor", "acceleration")
+
+
+@dataclasses.dataclass
+class FaultEntry:
+    """One fault on one joint: the readable, YAML-editable form of a Ch. 8 fault event.
+
+    A list of entries is a :class:`FaultScenario` (:func:`scenario_from_entries`); a run's
+    ``config.yaml`` then shows the scenario as a list such as::
+
+        faults:
+        - {joint: 2, kind: sensor, shape: step, amplitude: -0.0309}
+        - {joint: 6, kind: sensor, shape: step, amplitude: 0.1149}
+
+    Attributes:
+        joint: the joint number, 1-based as in the dissertation (1..n).
+        kind: ``"sensor"`` (an additive joint-sensor fault δ_q,i (8.5a) [rad]) or
+            ``"acceleration"`` (an acceleration fault δ_y,i (8.13) [rad/s²], injected as the
+            torque δ_τ = M(q) δ_y with the true q, P8-11).
+        shape: ``"step"`` (A on [onset, end)), ``"ramp"`` (A (t − onset) on [onset, end); A is
+            the slope per second) or ``"sinusoid"`` (A sin(ω t + φ) on [onset, end), in absolute
+            time t as the dissertation writes (8.31)).
+        onset: the time the fault starts [s]; 0 <= onset < the run's duration.
+        end: the time the fault stops [s] (exclusive); inf (``.inf`` in YAML) = never.
+        amplitude: A (rad for a sensor fault, rad/s² for an acceleration fault; a ramp's slope
+            per second). Finite.
+        frequency: ω [rad/s] of a sinusoid (ignored otherwise); the π reading of FE5 joint 1 is
+            8π = 25.13 (P8-1).
+        phase: φ [rad] of a sinusoid (a cosine is φ = π/2; ignored otherwise).
+    """
+
+    joint: int = 1
+    kind: str = "sensor"
+    shape: str = "step"
+    onset: float = 0.0
+    end: float = math.inf
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    phase: float = 0.0
+
+    def validate(self, num_joints: int = 7, duration: float | None = None, where: str = "FaultEntry") -> None:
+        """Raises one ConfigError naming ``where``, the field, the value and what is allowed
+        (the first bad field in the order joint, kind, shape, amplitude, frequency, phase,
+        onset, end)."""
+        n = int(num_joints)
+        j = self.joint
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= int(j) <= n:
+            raise ConfigError(f"{where}.joint={j!r} is not allowed: a joint number 1..{n} (1-based)")
+        if self.kind not in FAULT_ENTRY_KINDS:
+            raise ConfigError(f"{where}.kind={self.kind!r} is not allowed; allowed: {FAULT_ENTRY_KINDS}")
+        if self.shape not in FAULT_KINDS:
+            raise ConfigError(f"{where}.shape={self.shape!r} is not allowed; allowed: {FAULT_KINDS}")
+        for name in ("amplitude", "frequency", "phase", "onset"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(float(v)):
+                raise ConfigError(f"{where}.{name}={v!r} is not allowed: a finite number")
+        end = self.end
+        if isinstance(end, bool) or not isinstance(end, (int, float, np.integer, np.floating)) \
+                or math.isnan(float(end)):
+            raise ConfigError(f"{where}.end={end!r} is not allowed: a number > onset (inf = never)")
+        if not float(self.onset) < float(end):
+            raise ConfigError(f"{where}: onset={self.onset!r} >= end={end!r}; need onset < end (end may be inf)")
+        if duration is not None and not 0.0 <= float(self.onset) < float(duration):
+            raise ConfigError(f"{where}.onset={self.onset!r} is outside the run: need 0 <= onset < "
+                              f"duration={duration!r}")
+
+    def term(self, num_joints: int = 7) -> FaultTerm:
+        """The :class:`FaultTerm` of this entry (n channels, A on channel ``joint − 1``)."""
+        self.validate(num_joints)
+        return FaultTerm(kind=self.shape, amplitude=_joint(int(num_joints), int(self.joint), float(self.amplitude)),
+                         frequency=float(self.frequency), phase=float(self.phase), onset=float(self.onset),
+                         end=float(self.end))
+
+
+def check_fault_entries(entries, *, num_joints: int = 7, duration: float | None = None,
+                        where: str = "faults") -> None:
+    """Validates a list of :class:`FaultEntry`; the ConfigError names the entry,
+    ``where[i].field``, its value and what is allowed."""
+    if not isinstance(entries, (list, tuple)):
+        raise ConfigError(f"{where}={entries!r} must be a list of FaultEntry (one fault per joint and shape)")
+    for i, e in enumerate(entries):
+        if not isinstance(e, FaultEntry):
+            raise ConfigError(f"{where}[{i}]={e!r} must be a FaultEntry (fields joint, kind, shape, onset, end, "
+                              "amplitude, frequency, phase)")
+        e.validate(num_joints, duration, f"{where}[{i}]")
+
+
+def scenario_from_entries(entries, *, num_joints: int = 7, duration: float | None = None, name: str = "",
+                          where: str = "faults") -> FaultScenario:
+    """The :class:`FaultScenario` of a list of :class:`FaultEntry` (n = ``num_joints`` channels).
+
+    Each entry is one term of the sensor (δ_q) or the acceleration (δ_y) profile; entries on
+    the same joint and kind add. A side without entries is a single zero step, as in
+    :func:`chapter8_fault_scenario`, so both profiles always have n channels.
+
+    Args:
+        entries: the list of entries (an empty list = no fault).
+        num_joints: n (7 for the Panda).
+        duration: the run's duration [s]; when given, every onset must lie in [0, duration).
+        name: the scenario's name.
+        where: the name of the list in error messages (the config field, e.g.
+            ``"PandaFdFe4Config.faults"``).
+
+    Raises:
+        ConfigError: on the first bad entry, naming ``where[i].field``, the value and what is
+            allowed (joint outside 1..n, unknown kind or shape, non-finite amplitude, onset >= end,
+            onset outside the run).
+    """
+    check_fault_entries(entries, num_joints=num_joints, duration=duration, where=where)
+    n = int(num_joints)
+    sensor = [e.term(n) for e in entries if e.kind == "sensor"]
+    accel = [e.term(n) for e in entries if e.kind == "acceleration"]
+    return FaultScenario(name=name, sensor=FaultProfile(terms=sensor or [step_term([0.0] * n)]),
+                         acceleration=FaultProfile(terms=accel or [step_term([0.0] * n)]))
+
+
+def scenario_entries(scenario: FaultScenario) -> list:
+    """The reverse of :func:`scenario_from_entries`: one :class:`FaultEntry` per nonzero channel
+    of every term (zero placeholders dropped), sensor terms first, in term order.
+
+    Raises:
+        ConfigError: for a term with ``relative_time=True`` (an entry is in absolute time).
+    """
+    out = []
+    for kind, profile in (("sensor", scenario.sensor), ("acceleration", scenario.acceleration)):
+        for i, term in enumerate(profile.terms):
+            if term.relative_time:
+                raise ConfigError(f"scenario_entries: {kind}.terms[{i}] has relative_time=True; a FaultEntry is in "
+                                  "absolute time (shift the phase by -frequency*onset instead)")
+            for j, a in enumerate(term.amplitude):
+                if float(a) != 0.0:
+                    out.append(FaultEntry(joint=j + 1, kind=kind, shape=term.kind, onset=float(term.onset),
+                                          end=float(term.end), amplitude=float(a), frequency=float(term.frequency),
+                                          phase=float(term.phase)))
+    return out
+
+
+def chapter8_fault_entries(name: str, *, variant: str = "pi", num_joints: int = 7) -> list:
+    """:func:`chapter8_fault_scenario` as a list of :class:`FaultEntry` (for a config's
+    ``faults`` field): e.g. FE4 -> [joint 2 sensor step −0.0309, joint 6 sensor step 0.1149]."""
+    return scenario_entries(chapter8_fault_scenario(name, variant=variant, num_joints=num_joints))

@@ -16,6 +16,10 @@ The experiment kit of the library (what every Chapter 5 experiment is built from
 * one plant under one sampled state-feedback controller (:mod:`.sampled`):
   :func:`simulate_sampled_loop` -> :class:`SampledRun` (the loop of the SMC comparisons:
   relay, boundary layer, super-twisting, DNN-ISM on the same plant);
+* the fault-diagnosis loop of Fig. 8.2 on the Panda (:mod:`.fault_diagnosis`, Ch. 8):
+  :class:`FaultDiagnosisLoopConfig`, :func:`build_fault_diagnosis_loop` ->
+  :class:`FaultDiagnosisLoop`, :func:`simulate_fault_diagnosis` -> :class:`FaultDiagnosisRun`,
+  :class:`SampledTcpPosition` (FE3, FE4, FE5 and any scenario of :class:`~dnnism_drake.faults.FaultEntry` s);
 * replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
   :func:`replay_frame_period`.
 
@@ -48,7 +52,17 @@ from dnnism_drake.loops.simulation import (INTEGRATORS, LoopRun, SimulationConfi
                                            initial_state, make_simulator, run_simulator, save_run, simulate_loop,
                                            time_loop)
 
+from dnnism_drake.loops.fault_diagnosis import (FaultDiagnosisLoop, FaultDiagnosisLoopConfig,  # noqa: E402
+                                                FaultDiagnosisRun, SampledTcpPosition, build_fault_diagnosis_loop,
+                                                simulate_fault_diagnosis)
+
 __all__ = [
+    "FaultDiagnosisLoop",
+    "FaultDiagnosisLoopConfig",
+    "FaultDiagnosisRun",
+    "SampledTcpPosition",
+    "build_fault_diagnosis_loop",
+    "simulate_fault_diagnosis",
     "FULL_RATE_SIGNALS",
     "INTEGRATORS",
     "REPLAY_CAMERA_POSITION",

@@ -41,11 +41,17 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from pathlib import Path
 
 import numpy as np
 
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.observers.sosm_math import threshold_flags
+
+#: The committed TD3 actor of the Panda (10 → 64 → 64 → 7, trained on the FE test motion by
+#: ``train-sensor-fault-agent``; the command, seed and config are in its metadata and in
+#: ``data/README.md``).
+DEFAULT_ACTOR = Path(__file__).resolve().parent / "data" / "drl_sensor_fault_actor.npz"
 
 RESERVED_KEYS = ("obs_mean", "obs_std", "action_low", "action_high", "obs_clip")
 _LAYER_KEY = re.compile(r"^([Wb])(\d+)$")
