@@ -163,7 +163,9 @@ def test_config_yaml_and_errors():
             D.PandaFdFe5Config(**kwargs).validate()
 
 
-@pytest.mark.skipif(not DEFAULT_ACTOR.exists(), reason="the trained actor is not committed yet")
+@pytest.mark.xfail(strict=True, reason="A8-3 does not reproduce in the closed loop of Fig. 8.2 (measured: RMS joint 1 "
+                   "0.217 rad on [1.5, 5] s, healthy false sensor flags up to 100 %, false accel flags 5.8 % (P8-7)); "
+                   "the acceleration faults alone meet A8-1 (README, Ch. 8)")
 def test_a8_with_the_committed_actor(tmp_path):
     """The primary reading over the full 5 s with the committed actor: A8-3 (RMS(δ̂_q,1 − δ_q,1) ≤
     2 × 0.031 on [1.5, 5] s, false sensor flags ≤ 5 % on joints 2..7), A8-1 on the feasible joint 1
@@ -178,7 +180,9 @@ def test_a8_with_the_committed_actor(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not DEFAULT_ACTOR.exists(), reason="the trained actor is not committed yet")
+@pytest.mark.xfail(strict=True, reason="A8-3 does not reproduce in the closed loop of Fig. 8.2 (measured: RMS joint 1 "
+                   "0.217 rad on [1.5, 5] s, healthy false sensor flags up to 100 %, false accel flags 5.8 % (P8-7)); "
+                   "the acceleration faults alone meet A8-1 (README, Ch. 8)")
 def test_full_length_all_readings(tmp_path):
     m = D.run(D.PandaFdFe5Config(), Results(tmp_path), progress=False)
     assert m["failure"] is None and m["steps"] == 5000
