@@ -270,8 +270,119 @@ def check_ch7_observers(r: dict) -> None:
     assert smc["dnn_ism"] < 0.1 * smc["smc"], smc
 
 
+def check_ch8_fault_diagnosis(r: dict) -> None:
+    """Chapter 8 (test mode: 2 s of the hand-built loop, FE3, FE4 and the YAML scenario, 4 s of FE5,
+    3000 TD3 steps; the committed actor in every run)."""
+    import math
+
+    T, a = r["hand_duration"], math.radians(0.2)
+    # ---- section 1: the loop of Fig. 8.2 built by hand is the packaged one (same seeds, same
+    # integrator), sample for sample, and so is the panda-fd-fe4 experiment
+    assert r["lib_failure"] is None and r["hand_steps"] == r["lib_steps"] == round(T / 1e-3)
+    assert r["hand_max_dt_vs_lib"] == 0.0
+    assert r["hand_max_diff_vs_lib_all"] <= 1e-12, r["hand_max_diff_vs_lib"]
+    assert r["fe4_failure"] is None and r["fe4_module_max_diff_vs_hand"] <= 1e-12
+    # the sensor (8.5a): the logged delta_q is FE4's, the rest of q_meas - q is the noise U(+-0.2 deg):
+    # it fills the band and has the uniform law's std a / sqrt(3) (a Gaussian of the same bound
+    # would exceed it; one of std a, 1.73x)
+    assert r["fe4_max_delta_q_vs_entries"] == 0.0 and r["noise_amplitude"] == a
+    assert 0.99 * a < r["fe4_max_abs_noise"] <= a, r["fe4_max_abs_noise"]
+    assert abs(r["fe4_noise_std_over_uniform_std"] - 1.0) < 0.03, r["fe4_noise_std_over_uniform_std"]
+    # p_e is the fault-free TCP of the true q (Ass. 8.5); the estimator block is the numpy actor
+    # (8.15) on [p_e; q_meas] (8.14), the threshold flags (8.18) and the correction (8.19)
+    assert r["fe4_max_p_e_vs_fk_true_q"] <= 1e-12
+    assert r["fe4_max_dq_hat_vs_actor_forward"] <= 1e-12 and r["fe4_flags_equal_threshold_law"]
+    assert r["fe4_max_q_c_vs_correction_law"] <= 1e-15
+    # q_meas - q carries the fault (RMS sqrt(delta^2 + a^2/3) on the faulty joints, the noise a/sqrt(3)
+    # on the others) ...
+    rq = r["fe4_rms_q_meas_err"]
+    faults = {2: -0.0309, 6: 0.1149}
+    for j in range(1, 8):
+        want = math.sqrt(faults.get(j, 0.0) ** 2 + a * a / 3.0)
+        assert rq[j - 1] == pytest.approx(want, rel=0.05), (j, rq)
+    # ... and while the robot is on the motion the actor was trained on (within 0.01 rad of the
+    # fault-free run with the same noise; the start of the run), the correction (8.19) removes
+    # joint 6's fault (measured: 0.003 of 0.115 rad) and no healthy joint is flagged. Later the loop
+    # leaves that motion (the notebook's section 1; not asserted: a property of the committed actor)
+    assert r["fe4_on_motion_bound"] == 0.01
+    assert r["fe4_t_leaves_motion"] is None or r["fe4_t_leaves_motion"] >= 0.1, r["fe4_t_leaves_motion"]
+    rc_on, f_on = r["fe4_rms_q_c_err_on_motion"], r["fe4_sensor_flag_rate_on_motion"]
+    assert rc_on[5] < 0.1 * rq[5] and r["fe4_rms_dq_hat_err_on_motion"][5] < 0.1 * 0.1149, (rc_on, rq)
+    assert f_on[5] >= 0.99 and max(f_on[j] for j in (0, 2, 3, 4, 6)) <= 0.05, f_on
+    # ---- FE3 (Fig. 8.4, Table 8.2), no sensor fault, no estimator: q_c = q_meas = q + noise
+    assert r["fe3_failure"] is None and r["fe3_max_abs_q_c_minus_q"] <= a
+    # (8.13) the injected torque is M(q) delta_y with the true q; (8.30) delta_tau_hat = M(q_c) delta_y_hat
+    assert r["fe3_max_abs_delta_tau"] > 1.0
+    assert r["fe3_max_delta_tau_vs_M_q_delta_y"] <= 1e-9 * r["fe3_max_abs_delta_tau"]
+    assert r["fe3_max_delta_tau_hat_vs_M_qc_dy_hat"] <= 1e-9 * r["fe3_max_abs_delta_tau"]
+    # A8-2: on [0.5, T] the healthy joints 2, 5, 7 never flag (<= 1 %), the faulty 1, 3, 4, 6 do (>= 50 %)
+    for sfx in ("", "_pi_alpha100", "_no_pi"):
+        f = r[f"fe3_flag_rate{sfx}"]
+        assert max(f[j - 1] for j in (2, 5, 7)) <= 0.01 and min(f[j - 1] for j in (1, 3, 4, 6)) >= 0.5, (sfx, f)
+    # A8-1: the slew-feasible joints 1, 4 within 2x Table 8.2; P8-1: with alpha = 100 the injection
+    # cannot follow joint 3's 7 sin(10 pi t) (slope 220 > alpha), with alpha raised to 240 it can
+    e, e100 = r["fe3_rms_accel_fault_err"], r["fe3_rms_accel_fault_err_pi_alpha100"]
+    table = {1: 0.2107, 3: 0.2698, 4: 0.5392, 6: 0.2234}
+    assert all(e[j - 1] <= 2.0 * table[j] for j in (1, 4)), e
+    assert r["fe3_alpha"][2] == pytest.approx(20.0 + r["fe3_slew_rate_bound"][2])       # alpha_r + max|d delta_y/dt|
+    assert r["fe3_alpha_pi_alpha100"][2] == 100
+    assert e[2] <= 1.5 and e[5] <= 1.5, e                                              # A8-1a
+    assert e100[2] > 2.0 and e100[2] > 5 * e[2], (e100, e)
+    assert all(v <= 2.0 * table[j] for j, v in zip((1, 3, 4, 6), (r["fe3_rms_accel_fault_err_no_pi"][j - 1]
+                                                                     for j in (1, 3, 4, 6))))    # A8-1b
+    # ---- FE4 through panda-fd-fe4: joint 6's fault (4.4x the threshold) is flagged on every sample
+    assert r["fe4_sensor_flag_rate_expected"][5] == 1.0
+    assert r["fe4_sensor_flag_rate"][5] >= 0.99, r["fe4_sensor_flag_rate"]
+    # ---- FE5 (Table 8.4): joint 1's acceleration fault is tracked with alpha = 100 (A8-1), joint 7's
+    # 5 sin(12 pi t) (slope 188) only with alpha raised (P8-1), measured from 3.5 s
+    assert r["fe5_failure"] is None and r["fe5_duration"] >= 4.0
+    e5, e5_100 = r["fe5_rms_accel_fault_err"], r["fe5_rms_accel_fault_err_pi_alpha100"]
+    assert r["fe5_accel_window_start"][6] == 3.5 and r["fe5_alpha"][6] > 200 and r["fe5_alpha_pi_alpha100"][6] == 100
+    assert e5[6] <= 1.5 and e5_100[6] > 2 * e5[6], (e5, e5_100)
+    assert min(r["fe5_accel_flag_rate_faulty"]) >= 0.5, r["fe5_accel_flag_rate_faulty"]
+    assert e5[0] <= 2.0 * 0.3226, e5                                                     # A8-1, joint 1
+    # P8-9: the memoryless actor removes the -0.247 rad sensor step of joint 1 in the same sample
+    # (uncorrected, q_c,1 - q_1 would jump by -0.247)
+    assert abs(r["fe5_p8_9_q_c_jump"][0]) < 0.25 * 0.247, r["fe5_p8_9_q_c_jump"]
+    # ---- section 3: the YAML scenario; the logged faults are the entries, the torque M(q) delta_y
+    assert r["own_failure"] is None and r["own_entries"] == 3
+    assert r["own_max_delta_q_vs_entries"] == 0.0 and r["own_max_delta_y_vs_entries"] == 0.0
+    assert r["own_max_abs_delta_q"] == 0.08 and r["own_max_abs_noise"] <= a
+    assert r["own_max_delta_tau_vs_M_q_delta_y"] <= 1e-12
+    assert r["own_accel_flag_rate_j2_after"] >= 0.5, r["own_accel_flag_rate_j2_after"]
+    # the 0.08 rad sensor step on joint 4 is estimated and flagged at once (its first 0.5 s; later
+    # the loop drifts off the training motion as in FE4, not asserted)
+    assert r["own_rms_dq_hat_err_j4_first_0p5s"] < 0.25 * 0.08, r["own_rms_dq_hat_err_j4_first_0p5s"]
+    assert r["own_sensor_flag_rate_j4_first_0p5s"] >= 0.99, r["own_sensor_flag_rate_j4_first_0p5s"]
+    # one ConfigError naming the entry, the field, its value and what is allowed
+    err = r["own_bad_entry_error"]
+    assert err is not None and "[1].joint=8" in err and "1..7" in err, err
+    # ---- section 4: the committed actor (10 -> 64 -> 64 -> 7, bounds +-0.35 rad, its metadata)
+    assert r["actor_is_default"], r["actor_file"]
+    assert r["actor_file"].endswith("dnnism_drake/observers/data/drl_sensor_fault_actor.npz")
+    assert r["actor_sizes"] == [10, 64, 64, 7] and r["actor_num_parameters"] == 5319
+    assert r["actor_bounds"] == [-0.35, 0.35]
+    meta = r["actor_metadata"]
+    assert meta["trained_by"] == "TD3" and meta["seed"] == "0" and meta["steps"] == "800000", meta
+    assert "train-sensor-fault-agent" in meta["command"] and "800000" in meta["command"], meta
+    # P8-5: the memoryless estimator works on the motion it was trained on, not on other motions
+    p85 = r["p8_5_mean_rms_err"]
+    assert p85["test motion"] < 0.03 and p85["other regulations"] > 3 * p85["test motion"], p85
+    # A8-4 (tiny training, test mode): the random policy's return is -890 +- 150 (spec §2.6); 3000
+    # steps of TD3 (1000 of them random warm-up) beat it (deterministic actor, the same evaluation
+    # episodes), and the second training episode's return is above the first's
+    if "train_steps" not in r:
+        return
+    rnd = r["train_random_policy_return"]
+    assert r["train_steps"] == 3000 and abs(rnd + 890.0) <= 150.0, rnd
+    assert r["train_td3_return"] > rnd + 0.1 * abs(rnd), (r["train_td3_return"], rnd)
+    rets = r["train_episode_returns"]
+    assert len(rets) == 2 and rets[-1] > rets[0] and rets[0] == r["train_first_episode_return"], rets
+
+
 CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
-          "ch7_observers": ("ch7", check_ch7_observers)}
+          "ch7_observers": ("ch7", check_ch7_observers),
+          "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
