@@ -209,14 +209,7 @@ def plot_run(config: PandaFdFe4Config, r: dict, results) -> None:
 
 
 def save_run(config: PandaFdFe4Config, r: dict, results) -> None:
-    k = int(config.save_every)
-    run = r["run"]
-    arrays = {name: getattr(run, name)[::k] for name in ("t", "x", "q_meas", "delta_q", "delta_q_hat", "sensor_flags",
-                                                         "q_c", "delta_y", "delta_tau")}
-    if run.p_e is not None:
-        arrays["p_e"] = run.p_e[::k]
-    arrays.update({name: a[::k] for name, a in run.banks["bank"].items()})
-    results.save_timeseries("timeseries", **arrays)
+    results.save_timeseries("timeseries", **r["run"].timeseries(config.save_every, bank_key="{name}"))
 
 
 def run(config: PandaFdFe4Config, results, progress: bool = True) -> dict:

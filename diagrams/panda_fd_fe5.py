@@ -370,16 +370,9 @@ def plot_run(config: PandaFdFe5Config, r: dict, results) -> None:
 
 
 def save_run(config: PandaFdFe5Config, r: dict, results) -> None:
-    k = int(config.save_every)
     arrays = {}
     for field, run in r["runs"].items():
-        tag = "pi" if field == "faults" else "no_pi"
-        for name in ("t", "x", "q_meas", "delta_q", "delta_q_hat", "sensor_flags", "q_c", "delta_y", "delta_tau"):
-            arrays[f"{name}_{tag}"] = getattr(run, name)[::k]
-        if run.p_e is not None:
-            arrays[f"p_e_{tag}"] = run.p_e[::k]
-        for lab, s in run.banks.items():
-            arrays.update({f"{nm}_{lab}": a[::k] for nm, a in s.items()})
+        arrays.update(run.timeseries(config.save_every, suffix="_pi" if field == "faults" else "_no_pi"))
     results.save_timeseries("timeseries", **arrays)
 
 

@@ -26,7 +26,10 @@ the random policy; ``A8-4_supervised`` |td3_return − supervised_return| ≤ 25
 """
 
 import dataclasses
+import shlex
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -139,7 +142,7 @@ def export_actors(config: TrainSensorFaultAgentConfig, r: dict, results, metrics
     from dnnism_drake.rl.training import actor_weights_from_torch
 
     mean, std = observation_normalisation(r["bank"], config.env)
-    meta = {"seed": config.td3.seed, "command": COMMAND if config.export else "dnnism-drake run train-sensor-fault-agent",
+    meta = {"seed": config.td3.seed, "command": _command(),
             "config": dump_config(config), "steps": r["td3"]["steps"],
             "final_mean_return": metrics["final_mean_return"], "td3_return": metrics["td3_return"],
             "torch_version": _torch_version(), "p_e_frame": "panda_ee in panda_link0 (Ass. 8.5)"}
@@ -155,6 +158,13 @@ def export_actors(config: TrainSensorFaultAgentConfig, r: dict, results, metrics
         paths["supervised_actor"] = results.path("supervised_actor.npz")
         save_actor(paths["supervised_actor"], ws)
     return {k: str(v) for k, v in paths.items()}
+
+
+def _command() -> str:
+    """The command line of this run (``dnnism-drake ...`` from the CLI; the Python API otherwise)."""
+    if Path(sys.argv[0]).name == "dnnism-drake":
+        return shlex.join(["dnnism-drake", *sys.argv[1:]])
+    return "dnnism_drake.diagrams.train_sensor_fault_agent.run (Python API; config in 'config')"
 
 
 def _torch_version() -> str:

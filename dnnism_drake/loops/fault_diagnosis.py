@@ -329,6 +329,20 @@ class FaultDiagnosisRun:
         """The true joint positions q(t_k) (N, 7)."""
         return self.x[:, :N_JOINTS]
 
+    def timeseries(self, every: int = 1, suffix: str = "", bank_key: str = "{name}_{label}") -> dict:
+        """Every logged signal, one sample in ``every``, for ``Results.save_timeseries``: the
+        per-sample fields as ``<field><suffix>`` (``p_e`` only when logged) and each bank signal as
+        ``bank_key.format(name=..., label=...)``."""
+        k = int(every)
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                out[f"{f.name}{suffix}"] = value[::k]
+        for label, signals in self.banks.items():
+            out.update({bank_key.format(name=name, label=label): a[::k] for name, a in signals.items()})
+        return out
+
 
 @dataclasses.dataclass
 class FaultDiagnosisLoop:

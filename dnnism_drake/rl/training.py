@@ -181,12 +181,6 @@ def torch_predict(mu):
     return predict
 
 
-def _set_threads(n: int):
-    import torch
-
-    torch.set_num_threads(int(n))
-
-
 def _progress_callback(total: int):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
@@ -209,6 +203,7 @@ def train_td3(bank, env_config: SensorFaultEnvConfig, config: Td3Config, *, prog
     """Trains TD3 (module docstring). Returns {"model" (the SB3 TD3), "mu" (its actor
     nn.Sequential), "episode_returns" (every finished training episode, with the exploration
     noise), "episode_steps" (the step count at the end of each), "steps", "wall_time_s"}."""
+    import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.noise import NormalActionNoise
@@ -216,7 +211,7 @@ def train_td3(bank, env_config: SensorFaultEnvConfig, config: Td3Config, *, prog
 
     config.validate()
     env_config.validate()
-    _set_threads(config.torch_threads)
+    torch.set_num_threads(config.torch_threads)
     env = Monitor(make_env(bank, env_config))
     n = bank.q.shape[-1]
     model = TD3("MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,

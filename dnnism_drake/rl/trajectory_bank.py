@@ -38,6 +38,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from dnnism_drake.errors import ConfigError, check_positive
+from dnnism_drake.plants.panda.parameters import Q_MAX, Q_MIN
 
 N = 7
 FAMILIES = ("regulation", "sinusoid", "test_motion")
@@ -340,8 +341,7 @@ def simulate_trajectory_bank(config: TrajectoryBankConfig | None = None, *, prog
     config.validate()
     rng = np.random.default_rng(config.seed)
     sim = _Simulator(config)
-    lo = np.asarray(_limits()[0]) + config.limit_margin
-    hi = np.asarray(_limits()[1]) - config.limit_margin
+    lo, hi = Q_MIN + config.limit_margin, Q_MAX - config.limit_margin
     order = []
     for family, count in config.family_counts().items():
         order += [family] * count
@@ -375,9 +375,3 @@ def simulate_trajectory_bank(config: TrajectoryBankConfig | None = None, *, prog
     q = np.stack(qs)
     p_e = np.stack([tcp_positions(sim.model, qi) for qi in q])
     return TrajectoryBank(q, p_e, np.asarray(fams), float(config.period), redrawn)
-
-
-def _limits():
-    from dnnism_drake.plants.panda.parameters import Q_MAX, Q_MIN
-
-    return Q_MIN, Q_MAX
