@@ -31,7 +31,7 @@ demo: system-deps $(VENV)/.installed
 	$(BIN)/dnnism-drake run $(DEMO) --out $(OUT)
 
 test: system-deps-test $(VENV)/.installed-test
-	MPLBACKEND=Agg $(BIN)/python -m pytest
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadscope
 
 # Full-length reproductions of the dissertation's experiments (tens of minutes).
 test-slow: system-deps-test $(VENV)/.installed-test

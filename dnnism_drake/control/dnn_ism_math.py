@@ -252,6 +252,38 @@ def panda_hardware_config(**overrides) -> DnnIsmConfig:
     return dataclasses.replace(cfg, **overrides)
 
 
+def panda_handover_config(**overrides) -> DnnIsmConfig:
+    """The adaptive DNN-ISM of Theorem 9.1 on the Panda (§9.2.2-§9.3, spec-ch9 §2.9-§2.15),
+    with field overrides.
+
+    n = 14, m = 7, f1 = q̇, C1 = C2 = I (9.7); ONE network, 2 x 16 tanh, input [q; q̇], output
+    the torque-level drift tau_h - v (9.14)-(9.15) with f2_hat = M(q)^-1 Phi_hat
+    (``model="known_B"``, ``known_B_form="M"``: M(q) is known, libfranka's; pass it with the
+    ``known_B`` callable or the ``B_known`` port), Gamma_j = I (learning rate 1); the adaptation
+    (9.19) with the cotangent M^-T C2^T sigma; (9.18) = (5.73) with Kp = Kd = 5 I (it equals
+    -M(Kp e + Kd e' - q̈*) - Phi_hat); u_r = -rho_hat sigma/||sigma|| (9.21) with the leaky law
+    (9.22) from rho_hat(t0) = 0, mu = 0.85, eps_sigma = 0.3 and the ||C2 M^-1|| factor of the
+    proof (``gain.leaky_norm="proof"``; "plain" = the OCR); no phases (the weights adapt from
+    t0, Thm 9.1); Ts = 1 ms (libfranka's 1 kHz) [ASSUMPTION: not reported].
+
+    [ASSUMPTION] values the dissertation omits: the weight balls Vbar_j = 30 with alpha = 3
+    (spec §2.12), initial weights N(0, 0.1^2) (the library's; spec §2.9 suggests a zero output
+    layer; both give Phi_hat(t0) ~ 0), and the cap rho1_bar = 100 N m on rho_hat, a safeguard
+    far above the torque a 7-DoF Panda joint can use (acceptance A5 asks max rho_hat <= 20,
+    so the cap never decides it).
+    """
+    cfg = DnnIsmConfig(
+        period=1e-3, num_states=14, num_inputs=7,
+        model="known_B", known_B_form="M", known_B_source="callable", drift_output="torque",
+        phi=NetworkConfig(hidden=[16, 16], learning_rate=1.0, bound=30.0, alpha_fraction=0.1),
+        nominal=FeedbackLinearizingNominalConfig(kp=5.0, kd=5.0),
+        gain=GainConfig(rho1=0.0, rho2=0.0, law="leaky", adapt_in="always", mu=0.85, eps_sigma=0.3,
+                        leaky_norm="proof", rho1_bar=100.0),
+        supervisor=SupervisorConfig(enabled=False),
+    )
+    return dataclasses.replace(cfg, **overrides)
+
+
 def tank_config(**overrides) -> DnnIsmConfig:
     """The §6.3.4 barrier-Lyapunov DNN-ISM of scheme C on the double tank (spec-ch6 §6.C, §8.5),
     with field overrides.

@@ -20,6 +20,10 @@ The experiment kit of the library (what every Chapter 5 experiment is built from
   :class:`FaultDiagnosisLoopConfig`, :func:`build_fault_diagnosis_loop` ->
   :class:`FaultDiagnosisLoop`, :func:`simulate_fault_diagnosis` -> :class:`FaultDiagnosisRun`,
   :class:`SampledTcpPosition` (FE3, FE4, FE5 and any scenario of :class:`~dnnism_drake.faults.FaultEntry` s);
+* the ergonomic handover of Ch. 9 on the Panda (:mod:`.handover`): :class:`HandoverLoopConfig`,
+  :func:`build_handover_loop` -> :class:`HandoverLoop`, :func:`simulate_handover` ->
+  :class:`HandoverRun` (the payload changed between samples), :func:`handover_metrics`,
+  :func:`plot_handover` (Fig. 9.4);
 * replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
   :func:`replay_frame_period`.
 
@@ -56,7 +60,12 @@ from dnnism_drake.loops.fault_diagnosis import (FaultDiagnosisLoop, FaultDiagnos
                                                 FaultDiagnosisRun, SampledTcpPosition, build_fault_diagnosis_loop,
                                                 simulate_fault_diagnosis)
 
+from dnnism_drake.loops.handover import (HandoverLoop, HandoverLoopConfig, HandoverRun,  # noqa: E402
+                                         build_handover_loop, handover_metrics, plot_handover, simulate_handover)
+
 __all__ = [
+    "HandoverLoop", "HandoverLoopConfig", "HandoverRun", "build_handover_loop", "handover_metrics", "plot_handover",
+    "simulate_handover",
     "FaultDiagnosisLoop",
     "FaultDiagnosisLoopConfig",
     "FaultDiagnosisRun",
