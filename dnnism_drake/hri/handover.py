@@ -41,7 +41,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from dnnism_drake.errors import ConfigError, as_vector, check_finite, check_positive
 from dnnism_drake.hri import handover_math as hm
 
-__all__ = ["HandOrientationFromImu", "HandoverObjectsGeometry", "HandoverPayload", "HandoverReference",
+__all__ = ["HandOrientationFromImu", "HandoverObjectsGeometry", "OperatorArmMotion", "HandoverPayload", "HandoverReference",
            "HandoverReferenceConfig", "HandoverSupervisor", "SimulatedHumanImu", "drake_frame_kinematics",
            "panda_tcp_kinematics", "REFERENCE_MODES"]
 
@@ -507,6 +507,66 @@ class HandoverPayload:
         return float(self._body.CalcSpatialInertiaInBodyFrame(plant_context).get_mass())
 
 
+class OperatorArmMotion(LeafSystem):
+    """The operator's right arm for the replay (visual only; the hand position is not measured,
+    Ass. 9.2): raised so that the hand is at p_h* while an object is presented, lowered to a rest
+    posture otherwise, with a quintic blend of ``move_time`` s.
+
+    .. pydrake_system::
+
+        name: OperatorArmMotion
+        input_ports:
+        - object_available
+        output_ports:
+        - arm_angles
+        - hand_position
+
+    ``arm_angles`` (6) drives :class:`~dnnism_drake.hri.human.HumanBody`; ``hand_position`` (3)
+    is the centre of its right hand (for :class:`HandoverObjectsGeometry`). Both from state.
+
+    Args:
+        height, base_pose: the body (``HumanBody``'s config).
+        present_angles, rest_angles: the 6 arm angles presenting and at rest.
+        period: the update period [s]; ``move_time``: raise/lower time [s].
+    """
+
+    def __init__(self, *, height: float, base_pose, present_angles, rest_angles, period: float,
+                 move_time: float = 1.0):
+        super().__init__()
+        from dnnism_drake.hri import human_math
+
+        self._hm = human_math
+        self._height = float(height)
+        self._base = as_vector("OperatorArmMotion", "base_pose", base_pose, size=4)
+        self._present = as_vector("OperatorArmMotion", "present_angles", present_angles, size=6)
+        self._rest = as_vector("OperatorArmMotion", "rest_angles", rest_angles, size=6)
+        self._period = check_positive("OperatorArmMotion", "period", period)
+        self._rate = self._period / check_positive("OperatorArmMotion", "move_time", move_time)
+        self._avail = self.DeclareVectorInputPort("object_available", 1)
+        self._xd = self.DeclareDiscreteState(np.zeros(1))          # the blend level b in [0, 1]
+        deps = {self.xd_ticket()}
+        self.DeclareVectorOutputPort("arm_angles", 6, self._calc_angles, prerequisites_of_calc=deps)
+        self.DeclareVectorOutputPort("hand_position", 3, self._calc_hand, prerequisites_of_calc=deps)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+
+    def angles(self, b: float) -> np.ndarray:
+        return self._rest + (self._present - self._rest) * hm.quintic(b)
+
+    def _b(self, context) -> float:
+        return float(context.get_discrete_state(self._xd).get_value()[0])
+
+    def _calc_angles(self, context, output):
+        output.SetFromVector(self.angles(self._b(context)))
+
+    def _calc_hand(self, context, output):
+        output.SetFromVector(self._hm.hand_position(self._height, self._base, self.angles(self._b(context)), "r"))
+
+    def _update(self, context, discrete_state):
+        up = bool(self._avail.Eval(context)[0] > 0.5) if self._avail.HasValue(context) else False
+        b = self._b(context) + (self._rate if up else -self._rate)
+        discrete_state.get_mutable_vector(self._xd).SetAtIndex(0, min(1.0, max(0.0, b)))
+
+
 # ----------------------------------------------------------------------------- geometry
 class HandoverObjectsGeometry(LeafSystem):
     """The objects as illustration geometry (replays only; no proximity, no perception).
@@ -519,11 +579,13 @@ class HandoverObjectsGeometry(LeafSystem):
         - object_index
         - delta_g
         - R_hb
+        - hand_position (optional)
         output_ports:
         - geometry_pose
 
-    The operator's glove (a dark flat box carrying the IMU) is at p_h* with the hand orientation
-    R_h^b. Object i is in the operator's hand while it is the current object and not held, in the gripper (at the TCP) while held, and on a row next
+    The operator's glove (a dark flat box carrying the IMU) is at the hand (the
+    ``hand_position`` input, e.g. :class:`OperatorArmMotion`'s, or the constant p_h*) with the hand
+    orientation R_h^b. Object i is in the operator's hand while it is the current object and not held, in the gripper (at the TCP) while held, and on a row next
     to the place pose once released; later objects wait on a table beside the operator.
     """
 
@@ -555,6 +617,7 @@ class HandoverObjectsGeometry(LeafSystem):
         self._idx = self.DeclareVectorInputPort("object_index", 1)
         self._dg = self.DeclareVectorInputPort("delta_g", 1)
         self._R = self.DeclareVectorInputPort("R_hb", 9)
+        self._hand_in = self.DeclareVectorInputPort("hand_position", 3)
         self.DeclareAbstractOutputPort("geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc)
 
     def _calc(self, context, output):
@@ -563,9 +626,10 @@ class HandoverObjectsGeometry(LeafSystem):
         held = self._dg.Eval(context)[0] > 0.5
         R_h = RotationMatrix(self._R.Eval(context).reshape(3, 3))
         p_e, R_e, _ = self._kin(np.asarray(q, dtype=float))
+        hand = self._hand_in.Eval(context) if self._hand_in.HasValue(context) else self._hand
         fpv = output.get_mutable_value()
         fpv.clear()
-        fpv.set_value(self._glove, RigidTransform(R_h, self._hand))
+        fpv.set_value(self._glove, RigidTransform(R_h, hand))
         for i, (obj, fid) in enumerate(zip(self._objects, self._frames)):
             off = np.array([0.0, 0.0, float(obj.com_offset)])
             if i < current:
@@ -573,7 +637,7 @@ class HandoverObjectsGeometry(LeafSystem):
             elif i == current and held:
                 X = RigidTransform(RotationMatrix(R_e), p_e + R_e @ off)
             elif i == current:
-                X = RigidTransform(R_h, self._hand + R_h.matrix() @ off)
+                X = RigidTransform(R_h, hand + R_h.matrix() @ off)
             else:
                 X = RigidTransform(self._hand + np.array([0.25, 0.35 + 0.12 * (i - current), -0.2]))
             fpv.set_value(fid, X)

@@ -155,26 +155,40 @@ def robot_mass_matrix(panda_config: PandaConfig):
 def fit_human_arm(hand_position, height: float) -> tuple[np.ndarray, np.ndarray]:
     """A standing operator facing the robot (-x) whose right hand is at ``hand_position``:
     ``(base_pose, arm_angles)`` of :class:`~dnnism_drake.hri.human.HumanBody`, fitted once by
-    least squares (visual only; the hand position is not measured, Ass. 9.2)."""
+    least squares (visual only; the hand position is not measured, Ass. 9.2).
+
+    The right shoulder is placed 0.40 m in front of and 0.30 m above the hand (spec-ch9 §3.2),
+    so the floor is below the robot's base: the robot stands on a table, as in Fig. 9.3.
+    """
     from scipy.optimize import least_squares
 
     from dnnism_drake.hri import human_math
 
     p = np.asarray(hand_position, dtype=float)
     d = human_math.BodyDimensions.from_height(height)
-    reach = 0.8 * (d.upper_arm + d.forearm)
-    base = np.array([p[0] + 0.55 * reach + 0.15, p[1] + d.shoulder_y, 0.0, math.pi])
+    base = np.array([p[0] + 0.40, p[1] - d.shoulder_y, p[2] + 0.30 - d.shoulder_z, math.pi])
 
     def resid(v):
-        b = base.copy()
-        b[0] += v[3]
         arms = np.array([0.2, 0.15, 0.5, v[0], v[1], v[2]])
-        return np.r_[human_math.hand_position(height, b, arms, "r") - p, 0.05 * v[3]]
+        return human_math.hand_position(height, base, arms, "r") - p
 
-    sol = least_squares(resid, x0=np.array([1.0, 0.1, 0.8, 0.0]),
-                        bounds=([-0.5, -0.5, 0.0, -0.4], [2.5, 1.5, 2.5, 0.6]))
-    base[0] += sol.x[3]
+    sol = least_squares(resid, x0=np.array([0.6, 0.0, 1.2]), bounds=([-0.5, -0.5, 0.0], [2.5, 1.5, 2.5]))
     return base, np.array([0.2, 0.15, 0.5, sol.x[0], sol.x[1], sol.x[2]])
+
+
+def _add_table(scene_graph, floor_z: float) -> None:
+    """A table under the robot and the floor the operator stands on (illustration only)."""
+    from pydrake.geometry import Box, GeometryInstance, MakePhongIllustrationProperties
+    from pydrake.math import RigidTransform
+
+    src = scene_graph.RegisterSource("handover_table")
+    h = -float(floor_z)
+    for name, size, xyz, rgba in (
+            ("table", (0.8, 1.2, h), (0.1, 0.0, -0.5 * h), (0.55, 0.42, 0.3, 1.0)),
+            ("floor", (3.0, 3.0, 0.01), (0.5, 0.0, -h - 0.005), (0.8, 0.8, 0.8, 1.0))):
+        inst = GeometryInstance(RigidTransform(list(xyz)), Box(*size), f"handover_table::{name}")
+        inst.set_illustration_properties(MakePhongIllustrationProperties(np.asarray(rgba)))
+        scene_graph.RegisterAnchoredGeometry(src, inst)
 
 
 @dataclasses.dataclass
@@ -265,7 +279,13 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
         base, arms = fit_human_arm(config.reference.p_star, config.human_height)
         hcfg = HumanConfig(name="operator_body", height_m=config.human_height, position=base[:3].tolist(),
                            yaw=float(base[3]), arm_angles=arms.tolist(), proximity=False)
-        add_human(builder, panda.scene_graph, hcfg)
+        body = add_human(builder, panda.scene_graph, hcfg)
+        rest = arms.copy()
+        rest[3:] = [0.15, 0.1, 0.4]                                   # the right arm hanging, relaxed
+        arm = builder.AddNamedSystem("operator_arm", H.OperatorArmMotion(
+            height=config.human_height, base_pose=base, present_angles=arms, rest_angles=rest, period=Ts))
+        builder.Connect(human.GetOutputPort("object_available"), arm.GetInputPort("object_available"))
+        builder.Connect(arm.GetOutputPort("arm_angles"), body.arm_angles_input)
         geo = builder.AddNamedSystem("handover_objects", H.HandoverObjectsGeometry(
             panda.scene_graph, config.objects, kin, nq=7, hand_position=config.reference.p_star,
             place_position=kin(np.asarray(config.reference.q_place))[0]))
@@ -273,9 +293,12 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
         builder.Connect(human.GetOutputPort("object_index"), geo.GetInputPort("object_index"))
         builder.Connect(sup.GetOutputPort("delta_g"), geo.GetInputPort("delta_g"))
         builder.Connect(orient.GetOutputPort("R_hb"), geo.GetInputPort("R_hb"))
+        builder.Connect(arm.GetOutputPort("hand_position"), geo.GetInputPort("hand_position"))
         builder.Connect(geo.GetOutputPort("geometry_pose"), panda.scene_graph.get_source_pose_port(geo.source_id))
+        _add_table(panda.scene_graph, floor_z=float(base[2]))
         replay_handles = add_loop_replay(builder, panda.scene_graph, Ts, config.replay_period,
-                                         camera_position=(1.6, -1.3, 1.1), camera_target=(0.35, 0.0, 0.4))
+                                         camera_position=(0.9, -1.9, 0.9), camera_target=(0.5, 0.1, 0.2))
+        replay_handles.meshcat.SetProperty("/Grid", "visible", False)
     diagram = builder.Build()
     payload = H.HandoverPayload(panda.plant, panda.payload_body, tcp_offset=EE_OFFSET)
     return HandoverLoop(diagram=diagram, panda=panda, controller=ctrl, reference=ref, supervisor=sup, human=human,

@@ -212,3 +212,27 @@ def test_theorem_9_1_controller_preset_u8():
     assert sp == pytest.approx(sq, rel=1e-12)
     assert rq == pytest.approx(1e-3 * 0.85 * sq, rel=1e-12)
     assert rp / rq == pytest.approx(nM, rel=1e-10) and nM > 1.5
+
+
+def test_operator_arm_raises_the_hand_to_p_star_while_presenting():
+    from dnnism_drake.hri import human_math
+    from dnnism_drake.loops.handover import fit_human_arm
+
+    p = np.array([0.47, 0.18, 0.47])
+    base, arms = fit_human_arm(p, 1.75)
+    np.testing.assert_allclose(human_math.hand_position(1.75, base, arms, "r"), p, atol=1e-6)
+    rest = arms.copy()
+    rest[3:] = [0.15, 0.1, 0.4]
+    arm = H.OperatorArmMotion(height=1.75, base_pose=base, present_angles=arms, rest_angles=rest, period=1e-3,
+                              move_time=0.5)
+    ctx = arm.CreateDefaultContext()
+    arm.GetInputPort("object_available").FixValue(ctx, [1.0])
+    assert np.linalg.norm(arm.GetOutputPort("hand_position").Eval(ctx) - p) > 0.2      # at rest at t0
+    for _ in range(500):
+        ctx.SetDiscreteState(arm.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector(0).get_value())
+    np.testing.assert_allclose(arm.GetOutputPort("hand_position").Eval(ctx), p, atol=1e-9)
+    np.testing.assert_allclose(arm.GetOutputPort("arm_angles").Eval(ctx), arms, atol=1e-12)
+    arm.GetInputPort("object_available").FixValue(ctx, [0.0])
+    for _ in range(250):
+        ctx.SetDiscreteState(arm.EvalUniquePeriodicDiscreteUpdate(ctx).get_vector(0).get_value())
+    np.testing.assert_allclose(arm.GetOutputPort("arm_angles").Eval(ctx), 0.5 * (arms + rest), atol=1e-9)
