@@ -7,7 +7,8 @@ Medians over interleaved blocks, µs unless named otherwise:
 * the DNN-ISM step of Theorem 9.1 (``DnnIsmCore.step`` with ``panda_handover_config()``: the
   2 x 16 torque-level network, the known M(q) by Cholesky, the leaky gain), with M(q) given
   (the pure numerics) and with the robot-only Drake model plant's CalcMassMatrix in the loop;
-* the reference's pieces: the DH TCP kinematics (pose + Jacobian) and one CLIK step;
+* the reference's pieces: the TCP kinematics (pose + Jacobian; numpy DH and the Drake model
+  plant the loop uses) and one CLIK step;
 * the whole LeafSystem diagram: wall time per simulated second of ``simulate_handover`` over
   ``--duration`` s (default 10), and with ``--full`` the 90-s scenario (issue target: <= 5 min).
 """
@@ -65,7 +66,11 @@ def main():
     rows = [("DNN-ISM step, Thm 9.1 (M given)", *_median_us(lambda: step(core_fixed, states[0]), args.calls, args.blocks)),
             ("DNN-ISM step + Drake CalcMassMatrix", *_median_us(lambda: step(core_drake, states[1]), args.calls,
                                                                args.blocks))]
-    kin = panda_tcp_kinematics()
+    from dnnism_drake.hri.handover import drake_frame_kinematics
+    from dnnism_drake.loops.builders import make_control_plant
+
+    dh = panda_tcp_kinematics()
+    kin = drake_frame_kinematics(make_control_plant(PandaConfig(collision_geometry=False)), "panda_ee")
     ref = panda_handover_reference_config()
     R_h = kin(Q_READY)[1]
     r = Q_READY.copy()
@@ -74,7 +79,9 @@ def main():
         p, R, J = kin(r)
         hm.clik_step(r, J, hm.pose_error(ref.p_star, p, R, R_h), 0.3, ref.q_min, ref.q_max)
 
-    rows.append(("TCP kinematics (DH pose + Jacobian)", *_median_us(lambda: kin(r), args.calls // 4, args.blocks)))
+    rows.append(("TCP kinematics, numpy DH (pose + Jacobian)", *_median_us(lambda: dh(r), args.calls // 4, args.blocks)))
+    rows.append(("TCP kinematics, Drake model plant (used by the loop)", *_median_us(lambda: kin(r), args.calls // 4,
+                                                                                    args.blocks)))
     rows.append(("reference: kinematics + pose error + CLIK step", *_median_us(clik, args.calls // 4, args.blocks)))
     print("| piece | median µs | min µs |\n|---|---|---|")
     for name, med, mn in rows:

@@ -380,9 +380,120 @@ def check_ch8_fault_diagnosis(r: dict) -> None:
     assert len(rets) == 2 and rets[-1] > rets[0] and rets[0] == r["train_first_episode_return"], rets
 
 
+def check_ch9_handover(r: dict) -> None:
+    """Chapter 9 (test mode: one handover of the 1.5 kg tool, 7.8 s; otherwise the 90 s scenario
+    of §9.3 and 20 s of the YAML scenario)."""
+    import math
+
+    # ---- section 1: the equations on the Panda's DH kinematics, no simulator
+    # the ready pose is 0.243 m from p_h* (spec §3.2); the calibration R_h(t0) := R_e(q_ready) gives e_or = 0
+    assert r["ready_norm_e_pos"] == pytest.approx(0.2435, abs=5e-4), r["ready_norm_e_pos"]
+    assert r["ready_norm_e_or_calibration"] == 0.0
+    # (9.10) and (9.12): with the tool's IMU target ||e_or|| is the angle of Rx(10 deg) Ry(20 deg) Rz(30 deg)
+    assert r["tool_imu_rotation_vs_elementary"] <= 1e-12
+    assert 0.6 < r["tool_rotation_angle_closed_form"] < 0.7
+    assert r["ready_norm_e_or_tool"] == pytest.approx(r["tool_rotation_angle_closed_form"], abs=1e-9)
+    # Algorithm 4 inverts Rodrigues (4.1) (to O(pi - alpha) on the alpha = pi branch); U2: e_or = alpha R_e omega
+    assert r["alg4_roundtrip_max_R_err"] <= 1e-10 and r["alg4_max_angle_err"] <= 1e-9, r
+    assert r["alg4_roundtrip_max_R_err_pi_branch"] <= 1e-6
+    assert r["e_or_vs_angle_axis_max_err"] <= 1e-12
+    # J = [J_p; J_o] is the derivative of the TCP pose (linear rows first, P2)
+    assert r["jacobian_max_err_vs_fd"] <= 1e-8
+    # U3 (desired - current signs): d||e||^2/ds = -2 ||J^T e||^2 along J^T e, also with a 0.67 rad e_or,
+    # so one step of (9.13) reduces ||e||
+    for label in ("calibration", "tool"):
+        assert r["descent_rel_err"][label] <= 1e-6, r["descent_rel_err"]
+        for key in ("step_0p6_norm_e", "step_0p05_norm_e"):
+            before, after = r[key][label]
+            assert after < before, (key, label, before, after)
+    # the integrated reading (spec §2.7): kappa_int = 0.3 reaches eps_e in 50-300 steps, monotonically, at the
+    # linear rate max_i |1 - kappa_int lambda_i(J J^T)|; 0.6 puts kappa lambda_max near 2: transient growth
+    c3, c6 = r["clik"]["0.3"], r["clik"]["0.6"]
+    assert c3["monotone"] and c3["steps_below_eps_e"] is not None and 50 <= c3["steps_below_eps_e"] <= 300, c3
+    assert c3["kappa_lambda_max"] < 2.0 and c3["r_within_limits"] and c3["final_norm_e"] < 1e-5
+    for c in (c3, c6):
+        assert c["measured_rate"] is not None and c["predicted_rate"] < 1.0, c
+        assert abs(c["measured_rate"] - c["predicted_rate"]) < 1e-5, c
+    assert 1.5 < c6["kappa_lambda_max"] < 2.0 and not c6["monotone"] and c6["max_norm_e"] > 1.2 * c6["norm_e_0"], c6
+    assert c6["steps_below_eps_e"] is not None and c6["steps_below_eps_e"] > 2 * c3["steps_below_eps_e"]
+
+    # ---- section 2: panda-handover (test mode: the tool alone, 7.8 s)
+    short = r["test_mode"]
+    n = r["run_objects"]
+    assert r["run_failure"] is None and r["run_reference_mode"] == "integrated"
+    assert r["run_handovers_completed"] == n == (1 if short else 4), (r["run_handovers_completed"], n)
+    assert len(r["run_grasp_times"]) == len(r["run_release_times"]) == n
+    assert all(a < g < rel for a, g, rel in zip(r["run_available_times"], r["run_grasp_times"], r["run_release_times"]))
+    assert all(0.0 < v <= 10.0 for v in r["run_time_to_reach_after_available"])           # A2
+    # A3: sigma(t0) = 0 exactly (no reaching phase), practical sliding outside the events; C3/A4: the grasp knocks
+    # sigma out of Omega_eps (the largest spike starts right after an event) and it returns within 3 s
+    assert r["run_sigma_t0"] == 0.0 and r["run_eps_sigma"] == 0.3
+    assert r["run_fraction_sigma_below_eps_outside_events"] >= 0.95, r["run_fraction_sigma_below_eps_outside_events"]
+    assert r["run_max_sigma"] > r["run_eps_sigma"] and r["run_max_sigma_return_time_s"] <= 3.0
+    assert 0.0 <= r["largest_spike_start_after_event_s"] <= 1.0, r["largest_spike"]
+    # A5, A6, A7
+    assert r["run_rho_hat_t0"] == 0.0 and r["run_min_rho_hat"] >= 0.0 and 0.0 < r["run_max_rho_hat"] <= 20.0
+    assert r["run_max_abs_tau"] <= 40.0 and r["run_max_weight_norm_ratio"] <= 1.0
+    assert r["run_joint_limit_violations"] == 0
+    if short:
+        assert r["run_final_pos_err_m"] is None and r["run_final_or_err_rad"] is None       # needs 5 s after the 4th release
+    else:
+        assert r["run_final_pos_err_m"] <= 0.005 and r["run_final_or_err_rad"] <= 0.06, r   # A2
+    # the payload in the plant: exactly the object's mass while held, nothing otherwise (P15)
+    assert r["payload_mass_held"] == [[mass] for mass in r["object_masses"]], r["payload_mass_held"]
+    assert r["payload_mass_max_when_free"] == 0.0
+    # still at q_place before the tool's release: the average command supplies the tool's weight, computed by Drake
+    # and as J_p(q)^T m g at its CoM (the gravity compensation is robot-only, App. C.2; the ISM rejects tau_h)
+    assert r["still_object"] == "tool" and r["still_max_abs_qdot"] < 0.1
+    assert r["payload_gravity_drake_vs_dh_max_diff"] <= 1e-9
+    assert r["still_norm_tau_payload"] > 5.0
+    assert r["still_rel_err_u_vs_payload_weight"] < 0.1, r["still_rel_err_u_vs_payload_weight"]
+    # §9.2.1: each grasp starts when the MEASURED pose is within eps_e of (p_h*, R_h (9.10)) and each release when
+    # ||q - q_place|| < eps_p; the EE has taken the hand's orientation (IMU target + the +-2.6 deg sway)
+    assert all(v < 0.03 + 2e-3 for v in r["grasp_norm_e"]), r["grasp_norm_e"]
+    assert all(v < 0.05 + 1e-3 for v in r["release_place_dist"]), r["release_place_dist"]
+    assert all(v < 0.03 + 2e-3 for v in r["grasp_ee_vs_hand_rad"]), r["grasp_ee_vs_hand_rad"]
+    for target, hand in zip(r["grasp_target_turn_rad"], r["grasp_hand_turn_rad"]):
+        assert abs(hand - target) <= math.radians(2.0) * math.hypot(1.0, 0.5, 0.7) + 1e-9, (target, hand)
+    assert max(r["grasp_ee_turn_rad"]) > 0.6                      # the tool's (10, 20, 30) deg = 0.674 rad
+    # the gain law (9.22), 'proof' norm: the sign (and the clamp at 0) on every logged sample, the magnitude
+    # T_s mu ||sigma|| ||M^-1|| on up to 3000 of them; rho_hat grows with the grasp, not before it
+    assert r["gain_sign_law_fraction"] == 1.0
+    assert r["gain_law_samples"] > 1000 and r["gain_law_max_rel_err"] <= 1e-8, r["gain_law_max_rel_err"]
+    assert r["rho_hat_before_first_grasp_max"] < 0.1 * r["run_max_rho_hat"]
+
+    # ---- section 3: the YAML object list
+    assert r["yaml_objects"] == [["tool", 1.5, [10.0, 20.0, 30.0]], ["mug", 0.35, [-15.0, 0.0, 40.0]]]
+    assert r["yaml_sway_amplitude_deg"] == 1.0 and r["yaml_defaults_kept"]
+    err = r["yaml_errors"]
+    assert all(v is not None for v in err.values()), err
+    assert "objects[1].mass=-0.35" in err["negative mass"] and "(0, 3]" in err["negative mass"], err
+    assert "objects[1].imu_target_deg=[-15.0, 0.0, 60.0]" in err["orientation outside +-45 deg"], err
+    assert "45 deg" in err["orientation outside +-45 deg"]
+    assert "objects[1].shape='sphere'" in err["unknown shape"] and err["misspelt field"] is not None, err
+    # the operator reads the first YAML object's target plus the 1 deg sway, and presents it from 2 s
+    op = r["yaml_operator"]
+    assert all(v["max_err_vs_profile"] <= 1e-12 for v in op.values()), op
+    assert op["0"]["imu_deg"] == pytest.approx([10.0, 20.0, 30.0], abs=1e-9)
+    assert op["1.9"]["available"] == 0.0 and op["2.1"]["available"] == 1.0
+    if not short:
+        y = r["yaml_run"]
+        assert y["failure"] is None and y["handovers_completed"] == 2 and y["payload_mass_held"] == [[1.5], [0.35]], y
+
+    # ---- section 4: the rendered frames (operator's hand at p_h*; six non-blank images in time order)
+    assert r["operator_hand_err_m"] < 1e-3
+    frames = list(r["frames"].values())
+    assert len(frames) == 6 and all(a["t"] < b["t"] for a, b in zip(frames, frames[1:])), frames
+    assert all(f["std"] > 10.0 and 20.0 < min(f["mean_rgb"]) and max(f["mean_rgb"]) < 240.0 for f in frames), frames
+
+    # ---- section 5: no target missed
+    assert all(v["met"] in ("yes", "–") for v in r["summary"].values()), r["summary"]
+
+
 CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
           "ch7_observers": ("ch7", check_ch7_observers),
-          "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis)}
+          "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis),
+          "ch9_handover": ("ch9", check_ch9_handover)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

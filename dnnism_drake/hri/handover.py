@@ -34,14 +34,14 @@ from typing import Callable, Optional
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (Box, Cylinder, FramePoseVector, GeometryFrame, GeometryInstance,
-                              MakePhongIllustrationProperties)
+                              MakePhongIllustrationProperties, PerceptionProperties, RenderLabel, Rgba)
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from dnnism_drake.errors import ConfigError, as_vector, check_finite, check_positive
 from dnnism_drake.hri import handover_math as hm
 
-__all__ = ["HandOrientationFromImu", "HandoverObjectsGeometry", "OperatorArmMotion", "HandoverPayload", "HandoverReference",
+__all__ = ["P_H_STAR", "HandOrientationFromImu", "HandoverObjectsGeometry", "OperatorArmMotion", "HandoverPayload", "HandoverReference",
            "HandoverReferenceConfig", "HandoverSupervisor", "SimulatedHumanImu", "drake_frame_kinematics",
            "panda_tcp_kinematics", "REFERENCE_MODES"]
 
@@ -491,7 +491,7 @@ class HandoverPayload:
         return SpatialInertia.MakeFromCentralInertia(float(obj.mass), com,
                                                      RotationalInertia(I[0, 0], I[1, 1], I[2, 2]))
 
-    def attach(self, root_context, plant_context, obj: hm.HandoverObject, index: int) -> None:
+    def attach(self, plant_context, obj: hm.HandoverObject, index: int) -> None:
         """Puts ``obj`` (the ``index``-th object) in the gripper."""
         self._body.SetSpatialInertiaInBodyFrame(plant_context, self.spatial_inertia(obj))
         self.held = int(index)
@@ -587,10 +587,12 @@ class HandoverObjectsGeometry(LeafSystem):
     ``hand_position`` input, e.g. :class:`OperatorArmMotion`'s, or the constant p_h*) with the hand
     orientation R_h^b. Object i is in the operator's hand while it is the current object and not held, in the gripper (at the TCP) while held, and on a row next
     to the place pose once released; later objects wait on a table beside the operator.
+    The objects and the glove also have the perception role (object i renders with label
+    ``label + i``, the glove with ``label + len(objects)``), so a camera sees them.
     """
 
     def __init__(self, scene_graph, objects, kinematics: Callable, *, nq: int, hand_position, place_position,
-                 name: str = "handover_objects"):
+                 name: str = "handover_objects", label: int = 200):
         super().__init__()
         self._objects = hm.check_objects(objects, "HandoverObjectsGeometry.objects", allow_empty=True)
         self._kin = kinematics
@@ -605,6 +607,10 @@ class HandoverObjectsGeometry(LeafSystem):
             shape = Cylinder(obj.size[0], obj.size[1]) if obj.shape == "cylinder" else Box(*obj.size)
             inst = GeometryInstance(RigidTransform(), shape, f"{name}::{i}_{obj.name}")
             inst.set_illustration_properties(MakePhongIllustrationProperties(np.asarray(colours[i % 4])))
+            perception = PerceptionProperties()
+            perception.AddProperty("phong", "diffuse", Rgba(*colours[i % 4]))
+            perception.AddProperty("label", "id", RenderLabel(int(label) + i))
+            inst.set_perception_properties(perception)
             scene_graph.RegisterGeometry(self.source_id, fid, inst)
             self._frames.append(fid)
         # The glove with the IMU on the back of the operator's hand: a flat box posed by (R_h^b, p_h*),
@@ -612,6 +618,10 @@ class HandoverObjectsGeometry(LeafSystem):
         self._glove = scene_graph.RegisterFrame(self.source_id, GeometryFrame(f"{name}::imu_glove"))
         glove = GeometryInstance(RigidTransform([0.0, 0.0, -0.03]), Box(0.09, 0.05, 0.02), f"{name}::imu_glove")
         glove.set_illustration_properties(MakePhongIllustrationProperties(np.array([0.1, 0.1, 0.1, 1.0])))
+        perception = PerceptionProperties()
+        perception.AddProperty("phong", "diffuse", Rgba(0.1, 0.1, 0.1, 1.0))
+        perception.AddProperty("label", "id", RenderLabel(int(label) + len(self._objects)))
+        glove.set_perception_properties(perception)
         scene_graph.RegisterGeometry(self.source_id, self._glove, glove)
         self._x = self.DeclareVectorInputPort("x", 2 * self._n)
         self._idx = self.DeclareVectorInputPort("object_index", 1)

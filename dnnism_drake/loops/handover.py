@@ -45,7 +45,7 @@ from dnnism_drake.plants.panda.parameters import EE_OFFSET, Q_MAX, Q_MIN, Q_READ
 from dnnism_drake.plants.panda.station import PandaConfig
 
 __all__ = ["HandoverLoop", "HandoverLoopConfig", "HandoverRun", "build_handover_loop", "handover_metrics",
-           "plot_handover", "simulate_handover", "fit_human_arm"]
+           "plot_handover", "simulate_handover", "fit_human_arm", "robot_mass_matrix", "sigma_spikes"]
 
 
 def _handover_panda() -> PandaConfig:
@@ -217,6 +217,7 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
 
     from dnnism_drake.control.dnn_ism import DnnIsmController
     from dnnism_drake.hri import handover as H
+    from dnnism_drake.loops.builders import make_control_plant
     from dnnism_drake.loops.logs import add_controller_loggers
     from dnnism_drake.plants.panda import add_panda
 
@@ -229,7 +230,9 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
     Ts = float(config.controller.period)
     builder = DiagramBuilder()
     panda = add_panda(builder, config.panda)
-    kin = H.panda_tcp_kinematics()
+    # the TCP kinematics of the robot-only model plant (Drake: ~20 us; the numpy DH model gives the
+    # same numbers to 1e-9 but takes ~0.3 ms, twice per sample)
+    kin = H.drake_frame_kinematics(make_control_plant(dataclasses.replace(config.panda, payload_mass=0.0)), "panda_ee")
     q0 = np.asarray(config.q0, dtype=float)
     R0 = (np.asarray(config.calibration, dtype=float).reshape(3, 3) if config.calibration else kin(q0)[1])
 
@@ -310,9 +313,10 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
 class HandoverRun:
     """The logged run. Full rate (every sample t_k): ``t``, ``u`` (tau), ``sigma``, ``rho``
     (rho_hat), ``x``, ``phase``, ``delta_g``, ``n_done``, ``available``. Plot rate
-    (``t_slow``): ``e`` (6, of the measured pose), ``q_star``, ``u_n`` (tau_n), ``u_r``
-    (tau_r), ``f_hat`` (M^-1 Phi_hat, the acceleration-level drift estimate), ``norm_ratio``,
-    ``block_norms`` (||vec V_j||), ``object_index``, ``imu``. Events: ``grasp_times``, ``release_times``,
+    (``t_slow``): ``e`` (6, of the measured pose), ``q_star``, ``object_index``, ``imu``; the
+    controller's plot-rate signals on THEIR sample times ``t_ctrl_slow``: ``u_n`` (tau_n),
+    ``u_r`` (tau_r), ``f_hat`` (M^-1 Phi_hat, the acceleration-level drift estimate),
+    ``norm_ratio``, ``block_norms`` (||vec V_j||). Events: ``grasp_times``, ``release_times``,
     ``available_times`` (when each object became available)."""
 
     t: np.ndarray
@@ -325,6 +329,7 @@ class HandoverRun:
     n_done: np.ndarray
     available: np.ndarray
     t_slow: np.ndarray
+    t_ctrl_slow: np.ndarray
     e: np.ndarray
     q_star: np.ndarray
     u_n: np.ndarray
@@ -352,7 +357,7 @@ class HandoverRun:
         k = max(int(every), 1)
         full = {n: getattr(self, n)[::k] for n in ("t", "u", "sigma", "rho", "x", "phase", "delta_g", "n_done",
                                                     "available", "payload_mass")}
-        slow = {n: getattr(self, n) for n in ("t_slow", "e", "q_star", "u_n", "u_r", "f_hat", "norm_ratio",
+        slow = {n: getattr(self, n) for n in ("t_slow", "t_ctrl_slow", "e", "q_star", "u_n", "u_r", "f_hat", "norm_ratio",
                                                "block_norms", "object_index", "imu")}
         return {**full, **slow, "grasp_times": np.asarray(self.grasp_times),
                 "release_times": np.asarray(self.release_times), "available_times": np.asarray(self.available_times)}
@@ -407,14 +412,14 @@ def simulate_handover(config: HandoverLoopConfig, *, loop: Optional[HandoverLoop
             dg = sup_ctx.get_discrete_state(0).get_value()[hm.DELTA_G] > 0.5
             if dg and not held:
                 i = int(hum_ctx.get_discrete_state(0).get_value()[hm.HumanState.INDEX])
-                loop.payload.attach(root, pc, config.objects[min(i, len(config.objects) - 1)], i)
+                loop.payload.attach(pc, config.objects[min(i, len(config.objects) - 1)], i)
             elif held and not dg:
                 loop.payload.detach(pc)
             held = dg
             masses[k] = loop.payload.mass(pc)
             k_done = k
             if bar is not None and k % 100 == 0:
-                bar.update(100 * Ts)
+                bar.update(min(100 * Ts, bar.total - bar.n))
     except (SimulationError, RuntimeError) as err:
         failure = f"{type(err).__name__}: {err}"
     finally:
@@ -460,7 +465,7 @@ def _collect(loop: HandoverLoop, root, masses, wall, failure, Ts) -> HandoverRun
     ns = min(slow_t.size, m)
     return HandoverRun(
         t=t, u=fast["u"], sigma=fast["sigma"], rho=fast["rho"][:, 0], x=X, phase=st["phase"], delta_g=st["delta_g"],
-        n_done=st["n_done"], available=st["available"], t_slow=te[:m], e=e[:m], q_star=qs[:m],
+        n_done=st["n_done"], available=st["available"], t_slow=te[:m], t_ctrl_slow=slow_t[:ns], e=e[:m], q_star=qs[:m],
         u_n=slow["u_n"][:ns], u_r=slow["u_r"][:ns], f_hat=slow["f_hat"][:ns], norm_ratio=slow["norm_ratio"][:ns, 0],
         block_norms=np.sqrt(np.maximum(slow["block_norms2"][:ns], 0.0)), block_bounds=bounds,
         object_index=oi[:m, 0], imu=imu[:m], grasp_times=grasp, release_times=release, available_times=avail,

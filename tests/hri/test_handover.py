@@ -164,7 +164,7 @@ def test_payload_spatial_inertia():
     pay = H.HandoverPayload(plant, body, tcp_offset=EE_OFFSET)
     obj = hm.HandoverObject(mass=1.5, com_offset=0.1, shape="box", size=[0.05, 0.05, 0.2])
     ctx = plant.CreateDefaultContext()
-    pay.attach(None, ctx, obj, 3)
+    pay.attach(ctx, obj, 3)
     si = body.CalcSpatialInertiaInBodyFrame(ctx)
     assert si.get_mass() == pytest.approx(1.5)
     np.testing.assert_allclose(si.get_com(), [0.0, 0.0, EE_OFFSET + 0.1])

@@ -72,7 +72,7 @@ def test_payload_is_attached_in_the_plant_and_unknown_to_the_compensation(heavy_
     taus = []
     for k in np.flatnonzero(win):
         plant.SetPositions(ctx, run.x[k, :7])
-        loop.payload.attach(None, ctx, TOOL, 0)
+        loop.payload.attach(ctx, TOOL, 0)
         g_with = plant.CalcGravityGeneralizedForces(ctx)
         loop.payload.detach(ctx)
         taus.append(g_with - plant.CalcGravityGeneralizedForces(ctx))    # the payload's weight, joint space
