@@ -26,6 +26,7 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "panda-handover": ("dnnism_drake.diagrams.panda_handover:EXPERIMENT", "§9.3 / Fig. 9.4: ergonomic handover of 4 objects (up to 1.5 kg) with the adaptive DNN-ISM of Thm 9.1, IMU hand orientation, integrated Jacobian-transpose reference, payload changes at grasp, 90 s at 1 ms"),
     "panda-handover-literal": ("dnnism_drake.diagrams.panda_handover_literal:EXPERIMENT", "spec-ch9 A8: the literal reference (9.13) at the measured q (kappa = 0.6), no object, 40 s at 1 ms: why the 90-s scenario uses the integrated reading"),
     "handover-point-optimizer": ("dnnism_drake.diagrams.handover_point_optimizer:EXPERIMENT", "[EXTENSION] spec-ch9 §5.10: ergonomic handover point p_h* from a RULA-like right-arm cost (MathematicalProgram, IPOPT/SNOPT restarts) vs the fixed p_h* of Assumption 9.2, Panda TCP IK check"),
+    "panda-collision-avoidance": ("dnnism_drake.diagrams.panda_collision_avoidance:EXPERIMENT", "§10.3-§10.4 / Figs. 10.9-10.10: RGB-D collision avoidance around a scripted human (scenarios (a)-(d)), camera at 30 Hz (320x240, Kinect noise), obstacle set (10.8), potential field (10.10)-(10.14), ISM, 40 s"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
 }

@@ -284,6 +284,31 @@ def panda_handover_config(**overrides) -> DnnIsmConfig:
     return dataclasses.replace(cfg, **overrides)
 
 
+def panda_avoidance_config(**overrides) -> DnnIsmConfig:
+    """The "standard ISM" of the Chapter 10 collision avoidance (spec-ch10 §2.7), with field
+    overrides: the model-based ISM (``model="oracle"``: f2 = -M^-1 C q̇ and B = M^-1 of the
+    digital twin on the ``f_true``/``B_true`` ports), C1 = C2 = I, (5.73) = the computed torque
+    M(q̈* - Kp e - Kd ė) + C q̇ with Kp = 25, Kd = 10 (critically damped at 5 rad/s), the unit
+    vector u_r = -rho sigma/||sigma|| with constant rho = 1.5 N m, the average-control filter
+    (5.67)-(5.68) with mu = 0.01 s, sigma re-anchored (w := C x) at every jump of the
+    piecewise-constant reference q* (``sliding.reset_on_reference_jump``, spec §2.7), 1 kHz.
+
+    [NOT GIVEN] in Ch. 10: every gain and the rate; these are the spec's, checked on a prototype
+    (spec §3.3: with the Ch. 9 gains Kp = Kd = 5 the robot is too slow to avoid, min distance
+    3 cm). ``model="dnn"`` (with ``phi``/``psi`` learning rates, e.g. from
+    :func:`panda_sim_config`) gives the DNN-ISM option of the issue.
+    """
+    cfg = DnnIsmConfig(
+        period=1e-3, num_states=14, num_inputs=7, model="oracle",
+        sliding=SlidingConfig(reset_on_reference_jump=1e-9),
+        nominal=FeedbackLinearizingNominalConfig(kp=25.0, kd=10.0),
+        gain=GainConfig(rho1=1.5, rho2=0.0, law="constant"),
+        switching=SwitchingConfig(law="unit_vector", filtered=True, mu=0.01),
+        supervisor=SupervisorConfig(enabled=False),
+    )
+    return dataclasses.replace(cfg, **overrides)
+
+
 def tank_config(**overrides) -> DnnIsmConfig:
     """The §6.3.4 barrier-Lyapunov DNN-ISM of scheme C on the double tank (spec-ch6 §6.C, §8.5),
     with field overrides.

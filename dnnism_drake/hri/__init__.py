@@ -16,5 +16,11 @@
   dissertation, the ergonomic handover-point optimizer (a RULA-like cost on a human arm model,
   a MathematicalProgram; off by default).
 
+* :mod:`~dnnism_drake.hri.script_math`, :mod:`~dnnism_drake.hri.script`: the scripted human
+  of Ch. 10 (YAML waypoints with speeds, scenarios (a)-(d) of spec-ch10 §3.2,
+  :func:`add_scripted_human`).
+* :mod:`~dnnism_drake.hri.distance`: the ground-truth robot-human distance
+  (:class:`HumanRobotDistance`).
+
 Importing this package imports nothing heavy; import the submodules.
 """
