@@ -196,7 +196,8 @@ def summarize(m: dict) -> list:
         summary_row("max |q̇_i| / Table C.1", m["max_qdot_ratio"], at_most=1.0),
         summary_row("max ||σ|| between reference jumps", m["max_norm_sigma_between_jumps"], at_most=0.05),
         summary_row("O^c points on human pixels", m["oc_human_fraction"], at_least=0.99),
-        summary_row("perception ms per frame (median)", m["perception_ms_median"], at_most=30.0),
+        summary_row(f"perception ms per frame (median, {m['resolution'][0]}x{m['resolution'][1]})",
+                    m["perception_ms_median"], at_most=30.0),
         summary_row("render ms per frame (median)", m["render_ms_median"], "report"),
     ]
     if "perturbed_min_distance_gt_m" in m:

@@ -490,10 +490,118 @@ def check_ch9_handover(r: dict) -> None:
     assert all(v["met"] in ("yes", "–") for v in r["summary"].values()), r["summary"]
 
 
+def check_ch10_collision_avoidance(r: dict) -> None:
+    """Chapter 10, part 1 (test mode: scenario (a) at 0.3 m/s, dwell 1 s, retreat 0.4 m/s, 8 s at 160 x 120;
+    otherwise the 40 s E2 of spec-ch10 §3.2 at 320 x 240 and 12 s of the edited YAML script)."""
+    # ---- section 1: (10.10)-(10.14) and the Kinect model, no simulator
+    # |v| = eta (1/L - 1/l0) / L^2 (eta = 0.025, l0 = 0.3): the table of spec §2.5 to its 3 digits; v = -grad V_o,
+    # along (p_r - p_o)/L, growing as L shrinks, and 0 from l0 on
+    assert r["v_table_max_rel_err_vs_closed_form"] <= 1e-12 and r["v_table_max_rel_err_vs_spec"] <= 0.01, r
+    assert r["v_direction_err"] <= 1e-12 and r["v_minus_grad_rel_err"] <= 1e-6, r
+    norms = [row["norm_v"] for row in r["v_table"]]
+    assert all(a < b for a, b in zip(norms, norms[1:])) and norms[-1] > 100.0, norms
+    assert max(r["v_outside_lambda0"]) <= 1e-12, r["v_outside_lambda0"]
+    # (10.12)-(10.13): J_k against finite differences on every link, columns after k zero, rank min(k, 6)
+    jac = r["jacobian"]
+    assert len(jac) == 11
+    for i, (name, j) in enumerate(jac.items()):
+        assert j["k"] == min(i, 7) and j["rank"] == min(j["k"], 6) and j["zero_columns_after_k"], (name, j)
+        assert j["max_err_vs_fd"] <= 1e-8, (name, j)
+    # (10.14): on link 7 (rank 6) the pinv step induces exactly [v; 0]; on link 4 (rank 4) [v; 0_3] cannot be
+    # followed (least squares, part of v), J_p alone can (uncapped) but needs more than the 1 rad cap
+    s7, s4 = r["step"]["panda_link7"], r["step"]["panda_link4"]
+    assert s7["twist_err"] <= 1e-10 and abs(s7["realised_fraction_of_v"] - 1.0) <= 1e-10 and s7["max_abs_dq"] < 1.0
+    assert s4["twist_err"] > 0.01 and s4["realised_fraction_of_v"] < 0.9 and s4["max_abs_dq"] < 1.0, s4
+    assert s4["position_rows_only_err"] <= 1e-10 and s4["position_rows_only_max_abs_dq"] > 1.0, s4
+    # the cap scales the whole step to ||dq||_inf = dq_max = 1 rad and keeps its direction
+    assert r["cap_uncapped_max_abs_dq"] > 100.0 and r["cap_capped_max_abs_dq"] == pytest.approx(1.0, abs=1e-12)
+    assert r["cap_direction_err"] <= 1e-12
+    # the Kinect model: s(z) = 1.5 mm (z/0.5)^1.523 (1.5 mm at 0.5 m, 50 mm at 5 m, §10.4); the output levels are
+    # s(z) apart; the error's std is sqrt(sigma^2 + s^2/12); a frame depends only on (seed, k)
+    kin = r["kinect"]
+    assert kin[0]["step_mm"] == pytest.approx(1.5, rel=1e-9) and kin[-1]["step_mm"] == pytest.approx(50.0, rel=5e-3)
+    for k in kin:
+        assert k["step_mm"] == pytest.approx(k["spec_step_mm"], rel=0.02), k
+        assert k["level_spacing_mm"] == pytest.approx(k["step_mm"], rel=0.03), k
+        assert k["std_mm"] == pytest.approx(k["predicted_std_mm"], rel=0.1), k
+        assert k["dropped"] == 0
+    assert r["kinect_frame_reproducible"]
+
+    # ---- section 2: one 320 x 240 frame, the hand 0.30 m in front of the TCP
+    c = r["frame_counts"]
+    assert c["input"] > c["cropped"] > c["voxels"] >= c["filtered"] >= c["output"] == r["frame_oc_points"] > 1000, c
+    assert r["frame_hand_to_tcp_m"] == pytest.approx(0.30, abs=1e-9)
+    # only the person is in O^c (label image), on the body's surface, and most of the person is in it
+    assert r["frame_oc_inside_image"] and r["frame_oc_human_fraction"] >= 0.99 and r["frame_oc_robot_points"] == 0, r
+    assert r["frame_oc_surface_dist_p99_m"] < 0.03 and r["frame_human_recall_1p5cm"] >= 0.9, r
+    # Lambda (10.9) against the true twin <-> body distance (one camera: never much below it), inside lambda0
+    lam, d_gt = r["frame_Lambda_m"], r["frame_d_gt_m"]
+    assert d_gt - 0.01 < lam < d_gt + 0.03 and lam < 0.3 and r["frame_flag"], (lam, d_gt)
+    # the frame's reference: p_r^L reproduces p_r through the DH kinematics, v has the closed-form size and points
+    # away from the obstacle, the uncapped step induces [v; 0] (p_r on a link moved by all 7 joints)
+    assert r["frame_p_r_local_roundtrip_m"] <= 1e-12
+    assert r["frame_norm_v"] == pytest.approx(0.025 * (1 / lam - 1 / 0.3) / lam**2, rel=1e-9)
+    assert r["frame_v_points_away"] >= 1.0 - 1e-12
+    assert r["frame_link"] in ("panda_link7", "panda_link8") and r["frame_dq_max_abs"] < 1.0
+    assert r["frame_induced_twist_err"] <= 1e-9
+    assert r["frame_perception_ms_median"] < 150.0          # timing: reported; bounded only loosely (shared CPU)
+    # P3: with no person O^c is empty (2 poses x 3 noise frames; the robot in view); P2: not without the crop
+    es = r["empty_scene"]
+    assert len(es) == 6 and all(e["oc_points"] == 0 and e["robot_pixels"] > 1000 and e["cropped"] > 1000 for e in es), es
+    assert r["empty_no_crop_oc_points"] > 1000
+
+    # ---- section 3: panda-collision-avoidance
+    short = r["test_mode"]
+    assert r["run_duration"] == (8.0 if short else 40.0) and r["run_resolution"] == ([160, 120] if short else [320, 240])
+    assert r["run_failure"] is None and r["run_t_end"] == pytest.approx(r["run_duration"])
+    assert r["run_targets"] and all(r["run_targets"].values()), r["run_targets"]
+    assert r["run_min_distance_gt_m"] >= 0.12 and r["run_min_distance_perceived_m"] >= 0.12, r
+    assert r["run_flag_matches_threshold"] and r["run_flag_mismatches"] == 0 and r["log_flag_recomputed_equal"]
+    assert r["run_flag_on_fraction"] > 0.1 and len(r["run_intrusions"]) >= 1       # the hand came within lambda0
+    errs = r["run_ee_err_after_intrusions_m"]
+    assert errs and max(errs) <= 0.01 and r["run_ee_err_final_m"] <= 1e-3, (errs, r["run_ee_err_final_m"])
+    # the robot gave way (EE off its target by > 5 cm) only while avoiding, and held q_d before
+    assert r["log_max_ee_err_in_avoidance_m"] > 0.05 and r["log_max_ee_err_before_first_intrusion_m"] <= 1e-4, r
+    # q* = q_d exactly with delta = 0, q* != q_d at every delta = 1 sample; sigma re-anchored at every jump
+    assert r["log_qref_is_qd_when_flag_off_max_dev"] == 0.0 and r["log_qref_moved_when_flag_on"]
+    assert r["run_reference_jumps"] > 10 and r["run_max_norm_sigma_between_jumps"] <= 0.05
+    assert r["run_max_qdot_ratio"] <= 1.0 and r["log_qdot_within_limits"]
+    # the perceived distance is never far below the truth, and above it inside lambda0 (occlusion, voxels)
+    assert r["log_min_Lambda_minus_d_gt_m"] > -0.05 and 0.0 <= r["log_median_Lambda_minus_d_gt_in_lambda0_m"] <= 0.05, r
+    # the snapshots' O^c is the person; without avoidance the same script comes well below 0.12 m
+    assert r["run_oc_human_fraction"] >= 0.99 and len(r["run_snapshot_times"]) == 4
+    assert r["counterfactual_min_distance_m"] < 0.12 and r["counterfactual_time_below_0p12_s"] > 0.5, r
+    assert r["run_min_distance_gt_m"] > r["counterfactual_min_distance_m"] + 0.1
+    assert 0.0 < r["run_perception_ms_median"] < 150.0 and r["run_timed_frames"] == (5 if short else 30)
+
+    # ---- section 4: the script as YAML, edited as text
+    assert r["yaml_labels"] == ["a:start", "a:approach", "a:side", "a:retreat"]
+    assert r["yaml_speeds"] == [0.0, 0.4, 0.1, 0.2]
+    assert r["yaml_orig_arrival_times"][1] == pytest.approx(1.0 + 0.66 / 0.2, abs=1e-9)
+    assert r["yaml_arrival_times"][1] == pytest.approx(r["yaml_approach_time_expected"], abs=1e-9)
+    assert r["yaml_side_move_time"] == pytest.approx(0.2 / 0.1, abs=1e-9)             # a pure base translation
+    assert r["yaml_side_hand_displacement"] == pytest.approx([0.0, 0.2, 0.0], abs=1e-9)
+    assert r["yaml_hand_at_approach_to_tcp_m"] == pytest.approx(0.04, abs=1e-9) and r["yaml_nested_equal"]
+    err = r["yaml_errors"]
+    assert all(v is not None for v in err.values()), err
+    assert "waypoints[1] ('a:approach').speed=-0.4" in err["negative speed"] and ">= 0" in err["negative speed"]
+    assert "waypoints[1] ('a:approach')" in err["base with 3 numbers"] and "size 3" in err["base with 3 numbers"]
+    assert "waypoints[2] ('a:side')" in err["misspelt field"] and "sped" in err["misspelt field"]
+    assert "waypoints[2] ('a:side').track='knee'" in err["unknown track"]
+    assert "waypoints[2] ('a:side')" in err["no speed nor duration"]
+    if not short:
+        y = r["yaml_run"]
+        assert y["failure"] is None and y["flag_matches_threshold"], y
+
+    # ---- section 5: no target missed (the timing rows are reported: a shared CPU)
+    assert all(v["met"] in ("yes", "–") for k, v in r["summary"].items() if "perception" not in k), r["summary"]
+
+
 CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
           "ch7_observers": ("ch7", check_ch7_observers),
           "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis),
-          "ch9_handover": ("ch9", check_ch9_handover)}
+          "ch9_handover": ("ch9", check_ch9_handover),
+          "ch10_collision_avoidance": ("ch10", check_ch10_collision_avoidance)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

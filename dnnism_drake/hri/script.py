@@ -337,8 +337,9 @@ def scenario_a(speed: float = 0.2, *, retreat_speed: float = 0.2, start_distance
     reach_posture`), and steps forward: the hand centre moves on the line ``p_e,d + s x_b``
     from ``s = start_distance`` to ``s = stop_distance`` at ``speed``, dwells, and retreats at
     ``retreat_speed``. ``p_e,d`` = the TCP at q_d. [UNSURE] "from 0.7 m" read as 0.7 m from
-    p_e,d; "about 4 cm from p_e,d" = the hand centre 4 cm in front of the TCP (with the robot
-    at q_d the hand sphere then overlaps the gripper: the robot must move). 10.6 s at the
+    p_e,d; "about 4 cm from p_e,d" = the hand centre 4 cm in front of the TCP (the simulated
+    Panda has no gripper: with the robot frozen at q_d the hand's surface comes to about 5 cm
+    from the flange, panda_link8, below the 0.12 m target, so the robot must move). 10.6 s at the
     defaults (``lead_in`` 1 s, 3.3 s, ``dwell`` 3 s, 3.3 s).
 
     Args:

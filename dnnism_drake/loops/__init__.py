@@ -24,6 +24,10 @@ The experiment kit of the library (what every Chapter 5 experiment is built from
   :func:`build_handover_loop` -> :class:`HandoverLoop`, :func:`simulate_handover` ->
   :class:`HandoverRun` (the payload changed between samples), :func:`handover_metrics`,
   :func:`plot_handover` (Fig. 9.4);
+* the RGB-D collision avoidance of Ch. 10 (:mod:`.collision_avoidance`):
+  :class:`CollisionAvoidanceConfig`, :func:`build_collision_avoidance_loop` ->
+  :class:`AvoidanceLoop`, :func:`simulate_collision_avoidance` -> :class:`AvoidanceRun`,
+  :func:`avoidance_metrics`, :func:`plot_avoidance` (Fig. 10.10);
 * replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
   :func:`replay_frame_period`.
 
@@ -63,7 +67,14 @@ from dnnism_drake.loops.fault_diagnosis import (FaultDiagnosisLoop, FaultDiagnos
 from dnnism_drake.loops.handover import (HandoverLoop, HandoverLoopConfig, HandoverRun,  # noqa: E402
                                          build_handover_loop, handover_metrics, plot_handover, simulate_handover)
 
+from dnnism_drake.loops.collision_avoidance import (AvoidanceLoop, AvoidanceRun,  # noqa: E402
+                                                    CollisionAvoidanceConfig, avoidance_metrics,
+                                                    build_collision_avoidance_loop, plot_avoidance,
+                                                    simulate_collision_avoidance)
+
 __all__ = [
+    "AvoidanceLoop", "AvoidanceRun", "CollisionAvoidanceConfig", "avoidance_metrics", "build_collision_avoidance_loop",
+    "plot_avoidance", "simulate_collision_avoidance",
     "HandoverLoop", "HandoverLoopConfig", "HandoverRun", "build_handover_loop", "handover_metrics", "plot_handover",
     "simulate_handover",
     "FaultDiagnosisLoop",

@@ -310,9 +310,7 @@ def _snapshot_times(config: CollisionAvoidanceConfig) -> list[float]:
         return sorted(float(t) for t in config.snapshots)
     # the closest approach of the hand to the TCP in each part of the script (no simulation needed)
     t_grid = np.arange(0.0, config.duration, 0.05)
-    hand = config.script.hand_positions(t_grid) if hasattr(config.script, "hand_positions") else None
-    if hand is None:
-        return [config.duration * f for f in (0.15, 0.4, 0.6, 0.85)]
+    hand = config.script.hand_positions(t_grid)
     from dnnism_drake.plants.panda import kinematics as K
 
     p_d = K.fk_ee(np.asarray(config.avoidance.q_d, dtype=float))[:3, 3]
@@ -346,7 +344,12 @@ def simulate_collision_avoidance(config: CollisionAvoidanceConfig, *, loop: Opti
     plant.SetVelocities(pc, loop.panda.model_instance, np.zeros(7))
     ResetIntegratorFromFlags(sim, "semi_explicit_euler", float(config.integrator_step) or Ts)
     sim.get_mutable_integrator().set_fixed_step_mode(True)
-    snaps_at = [t for t in _snapshot_times(config) if t <= config.duration]
+    # A snapshot is taken just after a frame's update (the image of frame t_k is re-rendered at
+    # t_k + 0.5 ms, the scene having moved by < 1 mm), so its O^b is that frame's: AdvanceTo(t_k)
+    # leaves the updates due at t_k pending.
+    fp = 1.0 / config.camera.rate_hz if config.camera.rate_hz > 0 else 1.0 / 30.0
+    snaps_at = sorted({round(math.floor(t / fp + 1e-9) * fp + 5e-4, 6) for t in _snapshot_times(config)
+                       if t + 5e-4 <= config.duration})
     n_timed = int(config.timing_frames)
     timed_at = list(np.linspace(0.5, config.duration, n_timed)) if n_timed else []
     stops = sorted(set([round(t, 6) for t in snaps_at + timed_at] + [config.duration]))
@@ -367,7 +370,7 @@ def simulate_collision_avoidance(config: CollisionAvoidanceConfig, *, loop: Opti
                 label = label_array(sensor.label_image_output_port().Eval(sctx)) \
                     if config.camera.render_label else None
                 O = np.asarray(cloud.GetOutputPort("obstacle_points").Eval(cloud.GetMyContextFromRoot(root)))
-                snapshots.append({"t": float(t), "color": color, "label": label, "O_b": O.copy(),
+                snapshots.append({"t": float(t - 5e-4), "color": color, "label": label, "O_b": O.copy(),
                                   "X_BC": loop.X_BC_used.copy()})
             if any(abs(t - s) < 1e-6 for s in timed_at):
                 r0 = time.perf_counter()

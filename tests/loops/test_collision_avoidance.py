@@ -50,3 +50,20 @@ def test_config_errors():
         CollisionAvoidanceConfig(floor_z=0.5).validate()
     with pytest.raises(ConfigError, match="snapshots"):
         CollisionAvoidanceConfig(duration=5.0, snapshots=[6.0]).validate()
+
+
+def test_the_dnn_ism_option_builds_and_runs():
+    """The issue's option: the core's DNN-ISM in place of the model-based ISM (no twin dynamics)."""
+    import dataclasses
+
+    from dnnism_drake.control.dnn_ism_math import panda_avoidance_config, panda_sim_config
+    from dnnism_drake.loops.collision_avoidance import simulate_collision_avoidance
+
+    sim = panda_sim_config()
+    ctrl = panda_avoidance_config(model="dnn", phi=sim.phi, psi=sim.psi, psi_output_bias=1.0)
+    base = CollisionAvoidanceConfig()
+    cfg = dataclasses.replace(base, duration=0.2, controller=ctrl, timing_frames=0, snapshots=[],
+                              camera=dataclasses.replace(base.camera, width=80, height=60))
+    run = simulate_collision_avoidance(cfg)
+    assert run.failure is None and run.t.size == 200
+    assert np.linalg.norm(run.sigma[0]) == 0.0 and np.max(np.abs(run.x[:, :7] - np.asarray(base.avoidance.q_d))) < 0.05
