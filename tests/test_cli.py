@@ -148,6 +148,8 @@ def _commented_keys(text: str) -> dict[str, list[str]]:
             in_seq = indent
             comments = []
             continue
+        if ":" not in stripped:
+            continue        # the continuation of a long flow value the emitter wrapped ([..., \n 0.785])
         key = stripped.split(":", 1)[0]
         stack = [(i, k) for i, k in stack if i < indent] + [(indent, key)]
         out[".".join(k for _, k in stack)] = comments

@@ -89,7 +89,8 @@ class CollisionAvoidanceConfig:
             the script (the closest approaches of its parts).
         timing_frames: frames (spread over the run) on which perception and rendering are
             timed (the same code the blocks run).
-        replay: write ``replay.html``; ``replay_period``: its frame period [s].
+        replay: write ``replay.html`` (Meshcat: robot, human, floor and bench).
+        replay_period: the frame period of ``replay.html`` [s]; 0.1.
     """
 
     duration: float = 40.0
