@@ -17,17 +17,7 @@ import argparse
 import time
 
 import numpy as np
-
-
-def _median_us(fn, calls, blocks):
-    per = max(1, calls // blocks)
-    out = []
-    for _ in range(blocks):
-        t0 = time.perf_counter()
-        for _ in range(per):
-            fn()
-        out.append((time.perf_counter() - t0) / per * 1e6)
-    return float(np.median(out)), float(np.min(out))
+from timing import median_us as _median_us
 
 
 def main():

@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from dnnism_drake.errors import ConfigError, as_vector, check_positive
+from dnnism_drake.plants.panda.kinematics import rot_x, rot_y, rot_z  # noqa: F401  (re-exported: (9.10))
 
 __all__ = [
     "HandoverObject", "HandoverSupervisorConfig", "HumanState", "ImuProfileConfig", "PresentationConfig",
@@ -49,24 +50,6 @@ REACH, PLACE = 0, 1
 
 
 # ----------------------------------------------------------------------------- rotations
-def rot_x(a: float) -> np.ndarray:
-    """Elementary rotation about x."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> np.ndarray:
-    """Elementary rotation about y."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> np.ndarray:
-    """Elementary rotation about z."""
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def skew(v) -> np.ndarray:
     """S(v) with S(v) w = v x w (Definition 4.1)."""
     v = np.asarray(v, dtype=float).reshape(3)

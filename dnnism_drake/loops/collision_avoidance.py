@@ -331,7 +331,6 @@ def simulate_collision_avoidance(config: CollisionAvoidanceConfig, *, loop: Opti
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
     from dnnism_drake.experiments import advance_with_progress
-    from dnnism_drake.plants.panda import kinematics as K
     from dnnism_drake.vision.camera import color_array, depth_array, label_array
 
     loop = build_collision_avoidance_loop(config) if loop is None else loop
@@ -401,9 +400,13 @@ def simulate_collision_avoidance(config: CollisionAvoidanceConfig, *, loop: Opti
     m = t_log.size
     cols = {name: raw(name)[1][:m] for name in ("valid", "p_r", "link", "flag", "q_ref", "counter", "n_obstacles",
                                                 "d_gt", "gt_link")}
-    p_d = K.fk_ee(q_d)[:3, 3]
+    from dnnism_drake.hri.handover import drake_frame_kinematics
+    from dnnism_drake.loops.builders import make_control_plant
+
+    tcp = drake_frame_kinematics(make_control_plant(config.panda), "panda_ee")    # ~20 us (numpy DH: ~0.3 ms)
+    p_d = tcp(q_d)[0]
     idx = np.minimum(np.round(t_log / Ts).astype(int), max(n - 1, 0))
-    ee = np.array([np.linalg.norm(K.fk_ee(X[i, :7])[:3, 3] - p_d) for i in idx]) if n else np.zeros(0)
+    ee = np.array([np.linalg.norm(tcp(X[i, :7])[0] - p_d) for i in idx]) if n else np.zeros(0)
     return AvoidanceRun(
         t=fast_t, u=fast["u"], sigma=fast["sigma"], x=X, t_log=t_log, Lambda=lam[:, 0], valid=cols["valid"][:, 0],
         p_r=cols["p_r"], link=cols["link"][:, 0], flag=cols["flag"][:, 0], q_ref=cols["q_ref"],

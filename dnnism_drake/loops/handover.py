@@ -45,7 +45,7 @@ from dnnism_drake.plants.panda.parameters import EE_OFFSET, Q_MAX, Q_MIN, Q_READ
 from dnnism_drake.plants.panda.station import PandaConfig
 
 __all__ = ["HandoverLoop", "HandoverLoopConfig", "HandoverRun", "build_handover_loop", "handover_metrics",
-           "plot_handover", "simulate_handover", "fit_human_arm", "robot_mass_matrix", "sigma_spikes"]
+           "plot_handover", "simulate_handover", "fit_human_arm", "robot_mass_matrix", "robot_model_plant", "sigma_spikes"]
 
 
 def _handover_panda() -> PandaConfig:
@@ -137,11 +137,17 @@ class HandoverLoopConfig:
             raise ConfigError(f"{where}.human_height={self.human_height!r} must be in [0.5, 2.5] m")
 
 
-def robot_mass_matrix(panda_config: PandaConfig):
-    """``x -> M(q)`` of a robot-only model plant (no payload): the M the controller knows."""
+def robot_model_plant(panda_config: PandaConfig):
+    """The robot-only model plant (no payload) of ``panda_config``: libfranka's model, whose M(q)
+    and TCP kinematics the handover controller and reference know."""
     from dnnism_drake.loops.builders import make_control_plant
 
-    plant = make_control_plant(dataclasses.replace(panda_config, payload_mass=0.0))
+    return make_control_plant(dataclasses.replace(panda_config, payload_mass=0.0))
+
+
+def robot_mass_matrix(panda_config: PandaConfig, *, plant=None):
+    """``x -> M(q)`` of the robot-only model plant (:func:`robot_model_plant`, or ``plant``)."""
+    plant = robot_model_plant(panda_config) if plant is None else plant
     ctx = plant.CreateDefaultContext()
 
     def M_of(x):
@@ -217,7 +223,6 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
 
     from dnnism_drake.control.dnn_ism import DnnIsmController
     from dnnism_drake.hri import handover as H
-    from dnnism_drake.loops.builders import make_control_plant
     from dnnism_drake.loops.logs import add_controller_loggers
     from dnnism_drake.plants.panda import add_panda
 
@@ -232,7 +237,8 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
     panda = add_panda(builder, config.panda)
     # the TCP kinematics of the robot-only model plant (Drake: ~20 us; the numpy DH model gives the
     # same numbers to 1e-9 but takes ~0.3 ms, twice per sample)
-    kin = H.drake_frame_kinematics(make_control_plant(dataclasses.replace(config.panda, payload_mass=0.0)), "panda_ee")
+    model = robot_model_plant(config.panda)
+    kin = H.drake_frame_kinematics(model, "panda_ee")
     q0 = np.asarray(config.q0, dtype=float)
     R0 = (np.asarray(config.calibration, dtype=float).reshape(3, 3) if config.calibration else kin(q0)[1])
 
@@ -243,7 +249,7 @@ def build_handover_loop(config: HandoverLoopConfig, *, replay: Optional[bool] = 
     ref = builder.AddNamedSystem("handover_reference", H.HandoverReference(config.reference, kin, period=Ts, nq=7))
     sup = builder.AddNamedSystem("handover_supervisor", H.HandoverSupervisor(
         config.supervisor, config.reference.q_place, period=Ts))
-    ctrl = builder.AddNamedSystem("dnn_ism", DnnIsmController(config.controller, known_B=robot_mass_matrix(config.panda),
+    ctrl = builder.AddNamedSystem("dnn_ism", DnnIsmController(config.controller, known_B=robot_mass_matrix(config.panda, plant=model),
                                                              name="dnn_ism"))
     x = panda.state_output
     builder.Connect(human.GetOutputPort("imu_angles"), orient.GetInputPort("imu_angles"))
@@ -337,7 +343,6 @@ class HandoverRun:
     f_hat: np.ndarray
     norm_ratio: np.ndarray
     block_norms: np.ndarray
-    block_bounds: np.ndarray
     object_index: np.ndarray
     imu: np.ndarray
     grasp_times: list
@@ -404,6 +409,7 @@ def simulate_handover(config: HandoverLoopConfig, *, loop: Optional[HandoverLoop
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
     t0 = time.perf_counter()
     held = False
+    mass = 0.0
     k_done = 0
     try:
         sim.Initialize()
@@ -413,10 +419,12 @@ def simulate_handover(config: HandoverLoopConfig, *, loop: Optional[HandoverLoop
             if dg and not held:
                 i = int(hum_ctx.get_discrete_state(0).get_value()[hm.HumanState.INDEX])
                 loop.payload.attach(pc, config.objects[min(i, len(config.objects) - 1)], i)
+                mass = loop.payload.mass(pc)
             elif held and not dg:
                 loop.payload.detach(pc)
+                mass = 0.0
             held = dg
-            masses[k] = loop.payload.mass(pc)
+            masses[k] = mass
             k_done = k
             if bar is not None and k % 100 == 0:
                 bar.update(min(100 * Ts, bar.total - bar.n))
@@ -439,21 +447,12 @@ def _collect(loop: HandoverLoop, root, masses, wall, failure, Ts) -> HandoverRun
 
     # Full-rate controller samples t_k (k = 0..N-1); the plant/supervisor logs publish at t_k
     # with the value that the update at t_{k-1} produced (state outputs) or x(t_k).
-    tx, X = raw("x")
     n = fast_t.size
-    X = X[:n]
-    st = {}
-    for name in ("phase", "delta_g", "n_done", "available"):
-        tt, v = raw(name)
-        st[name] = v[:n, 0]
-    _, e = raw("e")
-    _, qs = raw("q_star")
-    _, oi = raw("object_index")
-    _, imu = raw("imu")
-    te = raw("e")[0]
+    X = raw("x")[1][:n]
+    st = {name: raw(name)[1][:n, 0] for name in ("phase", "delta_g", "n_done", "available")}
+    te, e = raw("e")
+    qs, oi, imu = (raw(name)[1] for name in ("q_star", "object_index", "imu"))
     m = min(te.size, e.shape[0])
-    core = loop.controller.core
-    bounds = np.asarray(core._bounds + core._alphas, dtype=float).reshape(-1)
     t = fast_t
     grasp = _edges(t, st["delta_g"], True)
     release = _edges(t, st["delta_g"], False)
@@ -467,7 +466,7 @@ def _collect(loop: HandoverLoop, root, masses, wall, failure, Ts) -> HandoverRun
         t=t, u=fast["u"], sigma=fast["sigma"], rho=fast["rho"][:, 0], x=X, phase=st["phase"], delta_g=st["delta_g"],
         n_done=st["n_done"], available=st["available"], t_slow=te[:m], t_ctrl_slow=slow_t[:ns], e=e[:m], q_star=qs[:m],
         u_n=slow["u_n"][:ns], u_r=slow["u_r"][:ns], f_hat=slow["f_hat"][:ns], norm_ratio=slow["norm_ratio"][:ns, 0],
-        block_norms=np.sqrt(np.maximum(slow["block_norms2"][:ns], 0.0)), block_bounds=bounds,
+        block_norms=np.sqrt(np.maximum(slow["block_norms2"][:ns], 0.0)),
         object_index=oi[:m, 0], imu=imu[:m], grasp_times=grasp, release_times=release, available_times=avail,
         payload_mass=ms, wall_time_s=float(wall), failure=failure, t_end=float(root.get_time()))
 
