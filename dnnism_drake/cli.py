@@ -426,7 +426,7 @@ def _cmd_list() -> int:
 def run_experiment(name: str, *, out: Path | None = None, duration: float | None = None,
                    config_file: Path | None = None, overrides: list[str] = (),
                    progress: bool = True):
-    """Runs experiment ``name`` and writes its results folder; returns (metrics, folder)."""
+    """Runs experiment ``name`` and writes its results folder; returns ``(metrics, results)``, the :class:`~dnnism_drake.experiments.Results` (its folder is ``results.dir``)."""
     from dnnism_drake.experiments import (Results, apply_overrides, find_experiment,
                                           load_config, validate_config)
 

@@ -68,17 +68,7 @@ ch8 = {}                              # the figures this notebook computes (summ
 print("test mode" if TEST else "full length", "- results in", OUT)
 
 
-def md_table(header, rows, digits=4):
-    """A markdown table (pandas is not a dependency); None prints as '–'."""
-    def cell(v):
-        if v is None:
-            return "–"
-        if isinstance(v, float):
-            return f"{v:.{digits}g}"
-        return str(v)
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
-    return Markdown("\n".join(lines))
+from dnnism_drake.analysis.tables import md_table  # noqa: E402  (Markdown tables for display)
 
 
 # %% [markdown]

@@ -597,11 +597,113 @@ def check_ch10_collision_avoidance(r: dict) -> None:
     assert all(v["met"] in ("yes", "–") for k, v in r["summary"].items() if "perception" not in k), r["summary"]
 
 
+def check_ch10_calibration(r: dict) -> None:
+    """Chapter 10 part 2, the markerless HE calibration (test mode: a 5 x 2 orientation grid
+    around E1 pose 0's azimuth for sections 2-4; E1 on 2 poses with the CI grid in section 5).
+    T2 must run on the committed weights (``dnnism_drake/vision/data/``)."""
+    import math
+
+    import numpy as np
+
+    short = r["test_mode"]
+    # ---- section 1: one true T_b^c (the base is fixed), a rigid transform; the robot in view
+    T = np.array(r["T_true"])
+    assert r["T_true_same_in_every_frame"] == 0.0 and r["T_true_is_rigid"] < 1e-12
+    assert np.allclose(T[3], [0, 0, 0, 1]) and 1.5 < T[2, 3] < 3.5, T          # E1: 1.8-2.8 m horizontal
+    assert len(r["frame_robot_pixels"]) == 3 and min(r["frame_robot_pixels"]) > 5000, r["frame_robot_pixels"]
+    for b in r["frame_oracle_boxes"]:                                            # inside the 640x480 image
+        assert 0 < b[0] < b[2] < 639 and 0 < b[1] < b[3] < 479, b
+    assert r["intrinsics"] == [525.0, 525.0, 319.0, 239.0]                      # Drake's render intrinsics
+
+    # ---- section 2: (10.5) is the exact pinhole inverse; the scale law z h = const of LT_z
+    assert r["backproj_residual_m"] < 1e-12 and r["backproj_written_out_residual_m"] < 1e-12
+    u, v = r["base_origin_pixel"]
+    b0 = r["frame_oracle_boxes"][0]
+    assert b0[0] <= u <= b0[2] and b0[1] <= v <= b0[3]                          # O_b projects inside the box,
+    du, dv = r["base_origin_offset_from_box_bottom_px"]
+    assert -30.0 < dv < 0.0, dv                                                  # a little above its bottom
+    sl = r["scale_law"]
+    assert [s["distance_m"] for s in sl] == [1.9, 2.3, 2.7]
+    assert r["scale_law_box_heights_decrease"]
+    assert all(a["z_true_m"] < b["z_true_m"] for a, b in zip(sl, sl[1:]))
+    assert r["scale_law_zh_rel_spread"] < 0.03, r["scale_law_zh_rel_spread"]    # h ~ f H / z
+    assert r["scale_law_max_z_rel_err"] <= 0.05, sl
+    # the heights really change (not a constant box): 1.9 m vs 2.7 m is a ratio of ~1.35
+    assert sl[0]["box_height_px"] / sl[-1]["box_height_px"] > 1.25, sl
+
+    # ---- section 3: the lookups and the vote
+    assert r["t2_source"] == "committed", r["t2_source"]
+    assert not r["t2_errors"], r["t2_errors"]
+    for tier, o in r["orientation"].items():
+        fr = o["frames"]
+        assert all(f is not None for f in fr), (tier, fr)
+        # the vote's rotation is the chordal mean of its members, p^ the mean of their p^_i
+        assert o["vote_mean_residual"] < 1e-12 and o["first_guess_position_is_member_mean"] < 1e-12, o
+        if tier == "T0":                                  # the oracle's three estimates agree
+            assert len(o["vote_members"]) >= 2 and o["vote_majority"], o
+        # members agree within eps = 10 deg of one of them (the threshold of the vote)
+        pw = o["pairwise_deg"]
+        for i in o["vote_members"]:
+            for j in o["vote_members"]:
+                if i < j:
+                    assert pw[f"{i + 1}-{j + 1}"] <= 20.0, (tier, pw)
+        # the mean of rotations inside a geodesic ball stays in it: not worse than the worst member
+        assert o["vote_err_deg"] <= o["vote_members_max_err_deg"] + 1e-9, o
+        assert o["vote_err_deg"] <= 10.0 and o["first_guess_err_cm"] <= 5.0, (tier, o)
+    o0 = r["orientation"]["T0"]
+    for f in o0["frames"]:       # T0's matched cell is a neighbour of the true view (10 deg / 8 deg grid)
+        assert abs(f["cell_azimuth_deg"] - r["view_azimuth_deg"]) <= 10.0 + 1e-9, f
+        assert abs(f["cell_elevation_deg"] - r["view_elevation_deg"]) <= 8.0 + 1e-9, f
+    if "cda_recon_mse_vs_target" in r:   # the trained CDA denoises: closer to the robot-only crop than its input
+        assert r["cda_recon_mse_vs_target"] < r["cda_input_mse_vs_target"], r
+    # T2's detector box overlaps the oracle's (PASCAL VOC criterion)
+    assert len(r["det_iou_T2"]) == 3 and min(r["det_iou_T2"]) >= 0.5, r["det_iou_T2"]
+
+    # ---- section 4: ICP (§10.2.3): within 1 cm / 1 deg, better than the first guess
+    assert set(r["icp"]) == {"T0", "T2"}
+    for tier, c in r["icp"].items():
+        assert c["in_basin"], (tier, c)
+        assert c["icp_err_cm"] <= 1.0 and c["icp_err_deg"] <= 1.0, (tier, c)
+        assert c["icp_err_cm"] < c["first_guess_err_cm"] and c["icp_err_deg"] < c["first_guess_err_deg"], (tier, c)
+        assert c["X_BC_inverse_residual"] < 1e-12
+        assert 0.2 < c["fitness"] <= 1.0 and 0.0 < c["inlier_rmse_m"] < 0.01, (tier, c)
+        st = c["stages"]
+        assert [s["max_correspondence_m"] for s in st] == [0.05, 0.02, 0.01]
+        for s in st:                                      # inliers lie within the stage's distance
+            assert 0.0 < s["inlier_rmse_m"] < s["max_correspondence_m"], st
+        assert all(a["inlier_rmse_m"] > b["inlier_rmse_m"] for a, b in zip(st, st[1:])), st
+        assert c["runtime_s"] <= 10.0, c                  # the issue's "<= 10 s" per calibration
+    # the basin: the truth is (nearly) a fixed point; 3 cm / 5 deg and 5 cm / 10 deg come back
+    bs = r["basin"]
+    assert bs[0]["init_cm"] == 0.0 and bs[0]["final_cm"] < 0.5 and bs[0]["final_deg"] < 0.5, bs[0]
+    for b in bs[1:3]:
+        assert b["final_cm"] <= 1.0 and b["final_deg"] <= 1.0, b
+    assert bs[1]["init_cm"] == pytest.approx(3.0) and bs[2]["init_deg"] == pytest.approx(10.0)
+    # ... and ICP is local: from 30 cm / 45 deg it does not come back
+    assert bs[-1]["init_deg"] == pytest.approx(45.0) and (bs[-1]["final_cm"] > 1.0 or bs[-1]["final_deg"] > 1.0), bs[-1]
+
+    # ---- section 5: E1 (test mode: 2 poses)
+    n = 2 if short else 10
+    for tier in ("T0", "T2"):
+        e = r["e1"][tier]
+        need = math.ceil(0.9 * n)
+        assert e["num_poses"] == n
+        assert e["poses_within_1cm_1deg"] >= need, (tier, e)
+        assert e["poses_in_icp_basin"] >= need, (tier, e)
+        assert e["first_guess_worse"] == n, (tier, e)
+        assert e["runtime_s"]["max"] <= 10.0, (tier, e)
+        assert e["icp_fitness"] > 0.2
+    assert "T1" in r["e1"] and not any(r["e1_errors"].values()), r["e1_errors"]
+    # no target missed (the timing rows are reported on a shared CPU but also met here)
+    assert all(v["met"] in ("yes", "–") for v in r["summary"].values()), r["summary"]
+
+
 CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
           "ch7_observers": ("ch7", check_ch7_observers),
           "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis),
           "ch9_handover": ("ch9", check_ch9_handover),
-          "ch10_collision_avoidance": ("ch10", check_ch10_collision_avoidance)}
+          "ch10_collision_avoidance": ("ch10", check_ch10_collision_avoidance),
+          "ch10_calibration": ("ch10c", check_ch10_calibration)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

@@ -44,7 +44,7 @@ from dnnism_drake.vision.perception_math import ObstacleCloudConfig
 __all__ = ["AvoidanceLoop", "AvoidanceRun", "CAMERA_POSE_SOURCES", "CollisionAvoidanceConfig", "avoidance_metrics",
            "build_collision_avoidance_loop", "perturbed_pose", "plot_avoidance", "simulate_collision_avoidance"]
 
-CAMERA_POSE_SOURCES = ("true", "perturbed", "given")
+CAMERA_POSE_SOURCES = ("true", "perturbed", "given", "calibrated")
 
 
 def _camera() -> RgbdCameraConfig:
@@ -54,6 +54,18 @@ def _camera() -> RgbdCameraConfig:
 
 def _panda() -> PandaConfig:
     return PandaConfig(time_step=0.0, gravity=False, collision_geometry=False)
+
+
+def calibrated_camera_pose(config: "CollisionAvoidanceConfig") -> np.ndarray:
+    """``X_BC`` from the markerless calibration (tier T2) of the loop's camera pose, in this
+    scene's layout (floor at ``floor_z``, the 0.5 x 0.5 m bench); see ``camera_pose_source``."""
+    from dnnism_drake.vision.calibration import calibrate_camera_pose
+    from dnnism_drake.vision.calibration_data import CalibrationSceneConfig
+
+    sc = CalibrationSceneConfig(floor_z=float(config.floor_z), bench_size_m=[0.5, 0.5],
+                                base_xyz=list(config.panda.base_xyz), base_yaw=float(config.panda.base_rpy[2]))
+    result, _ = calibrate_camera_pose(config.camera.position, config.camera.look_at, scene_config=sc)
+    return np.asarray(result.X_BC, dtype=float)
 
 
 @dataclasses.dataclass
@@ -82,6 +94,11 @@ class CollisionAvoidanceConfig:
             the angle of the rotation error of ``perturbed`` (directions drawn from the seed);
             [0.02, 2.0, 0] is the issue's 2 cm / 2 deg.
         camera_pose_given: X_BC as 16 numbers (row-major 4x4) for ``given``.
+            ``calibrated``: the markerless calibration of part 2 (tier T2, the committed networks
+            and lookups; :func:`~dnnism_drake.vision.calibration.calibrate_camera_pose`) of a
+            camera at ``camera.position`` / ``camera.look_at``, on 640x480 frames of this scene
+            (the floor at ``floor_z``, the 0.5 m bench) with the robot at the three ``q_hc,i``
+            before the run (spec §3.2 E2: "use the T_b^c estimated in E1").
         integrator_step: [s]; 0 = the controller period (1 ms).
         gt_period: period of the ground-truth distance [s]; 1/60.
         log_period: period of the plot logs [s]; 0.01.
@@ -214,6 +231,8 @@ def build_collision_avoidance_loop(config: CollisionAvoidanceConfig, *, replay: 
     elif config.camera_pose_source == "perturbed":
         e = config.camera_pose_error
         X_used = perturbed_pose(X_true, e[0], e[1], int(e[2]))
+    elif config.camera_pose_source == "calibrated":
+        X_used = calibrated_camera_pose(config)
     else:
         X_used = np.asarray(config.camera_pose_given, dtype=float).reshape(4, 4)
     perception = add_obstacle_perception(builder, camera, panda, config.perception, X_BC=X_used)
@@ -297,6 +316,8 @@ class AvoidanceRun:
     wall_time_s: float
     failure: Optional[str]
     t_end: float
+    X_BC_true: Optional[np.ndarray] = None
+    X_BC_used: Optional[np.ndarray] = None
 
     def timeseries(self, every: int = 1) -> dict:
         k = max(int(every), 1)
@@ -413,10 +434,20 @@ def simulate_collision_avoidance(config: CollisionAvoidanceConfig, *, loop: Opti
         counter=cols["counter"][:, 0], n_obstacles=cols["n_obstacles"][:, 0], d_gt=cols["d_gt"][:, 0],
         gt_link=cols["gt_link"][:, 0], ee_err=ee, snapshots=snapshots,
         timing={"perception_ms": perc_ms, "render_ms": render_ms}, wall_time_s=float(wall), failure=failure,
-        t_end=float(root.get_time()))
+        t_end=float(root.get_time()), X_BC_true=loop.X_BC_true.copy(), X_BC_used=loop.X_BC_used.copy())
 
 
 # ----------------------------------------------------------------------------- metrics
+def _pose_error_used(run: "AvoidanceRun"):
+    """[cm, deg]: the used X_BC against the true one (None when the run does not carry them)."""
+    if run.X_BC_true is None or run.X_BC_used is None:
+        return None
+    from dnnism_drake.vision.calibration_math import pose_error
+
+    e = pose_error(run.X_BC_used, run.X_BC_true)
+    return [e.translation_cm, e.rotation_deg]
+
+
 def _intervals(t, flag) -> list[tuple[float, float]]:
     f = np.asarray(flag) > 0.5
     out, i = [], 0
@@ -486,6 +517,7 @@ def avoidance_metrics(run: AvoidanceRun, config: CollisionAvoidanceConfig, *, re
         "timed_frames": int(pm.size),
         "camera_pose_source": config.camera_pose_source,
         "camera_pose_error": list(config.camera_pose_error) if config.camera_pose_source == "perturbed" else [0, 0, 0],
+        "camera_pose_error_used": _pose_error_used(run),
         "resolution": [config.camera.width, config.camera.height],
         "max_obstacle_points": int(np.max(run.n_obstacles)) if run.n_obstacles.size else 0,
         "t_end": run.t_end,

@@ -13,13 +13,25 @@
   :class:`RobotTwinCloud`, :class:`ObstaclePointCloud`, :class:`NearestRobotObstacle`,
   :func:`add_obstacle_perception` (once per camera frame, outputs from state).
 * :mod:`~dnnism_drake.vision.calibration_math` (numpy, scipy, open3d, cv2): the pieces of the
-  markerless hand-eye calibration (10.4)-(10.7): the position first guess and LT_z, the
-  orientation lookup table LT_R with voting, the PCA encoder (tier T1) and the crop, ICP
-  refinement, pose errors (part 2; the pipeline block and the trained networks are not built yet).
+  markerless hand-eye calibration (10.4)-(10.7): the position first guess and LT_z (with the
+  pinhole scale law), the ray frame of a crop, the orientation lookup table LT_R with voting,
+  the mask (T0) and PCA (T1) encoders and the crop, ICP refinement, pose errors.
 * :mod:`~dnnism_drake.vision.calibration_data` (pydrake, cv2): the E1 calibration scene
-  (:class:`CalibrationScene`, the camera moved per sample with ``SetX_PB``), the
-  ``RobotDetector`` interface with the T0 oracle and T1 depth-foreground detectors, the seeded
-  synthetic dataset generator.
+  (:class:`CalibrationScene`, the camera moved per sample with ``SetX_PB``; optional person,
+  bench), the ``RobotDetector`` interface with the T0 oracle and T1 depth-foreground detectors,
+  the seeded synthetic data set (streamed by ``iter_samples``) and the orientation sets of the
+  lookup tables and the CDA (``render_orientation_set``).
+* :mod:`~dnnism_drake.vision.calibration_nets` (numpy, cv2): the T2 networks' run-time forward
+  passes from committed ``.npz`` weights: the YOLO-style robot detector (``CnnRobotDetector``)
+  and the CDA encoder (``CdaEncoder``).
+* :mod:`~dnnism_drake.vision.calibration_training` (torch CPU, the ``rl`` extra; never imported
+  at run time): their training and export.
+* :mod:`~dnnism_drake.vision.calibration_pipeline` (numpy, open3d): Fig. 10.1 as one object,
+  ``MarkerlessCalibrator`` (detector, encoder, lookups per q_hc,i, vote, ICP), the lookup
+  tables' build and files.
+* :mod:`~dnnism_drake.vision.calibration` (pydrake): the blocks :class:`IcpRefinement` and
+  :class:`MarkerlessCalibration` (its ``X_BC`` plugs into ``ObstaclePointCloud``), the tiers
+  T0/T1/T2 (``calibration_tier``) and ``calibrate_camera_pose``.
 
 Importing this package imports nothing heavy; import the submodules.
 """

@@ -87,6 +87,21 @@ class CalibrationSceneConfig:
     +-60 deg; the example eye (2.2, -0.3, 1.2) is at -7.8 deg)."""
     floor_rgba: list[float] = dataclasses.field(default_factory=lambda: [0.82, 0.82, 0.78, 1.0])
     """Floor colour (the library's default floor)."""
+    floor_z: float = 0.0
+    """Height of the floor's top face in world, m (E1: 0, the base on the floor). A robot on a
+    bench (the collision-avoidance scene of part 1: -0.75) has ``floor_z < 0`` and a bench."""
+    bench_size_m: list[float] = dataclasses.field(default_factory=list)
+    """``[x, y]`` of a bench under the base, from the floor up to z = 0 (empty: none)."""
+    person: bool = False
+    """Put a standing person (:class:`~dnnism_drake.hri.human.HumanBody`, label 100) in the
+    scene: the robustness case of issue 13 (calibration normally happens in an empty
+    workspace, spec §3.2 E1). The empty scene of the T1 detector has no person (a background
+    captured before the person walked in)."""
+    person_position: list[float] = dataclasses.field(default_factory=lambda: [0.35, -0.9, 0.0])
+    """The person's floor point in world, m [NOT GIVEN]: beside the robot, 0.96 m from the base,
+    in the view of the E1 cameras (which look at the base from +x within +-60°)."""
+    person_yaw: float = 1.5707963267948966
+    """The person's heading about world z, rad (pi/2: facing +y, i.e. towards the robot's side)."""
     empty_scene_renderer: bool = True
     """Also build the robot-free scene (floor + the same camera) whose depth is the empty-scene
     depth of :class:`DepthForegroundDetector` (T1). Costs one more depth render when asked for."""
@@ -99,7 +114,9 @@ class CalibrationSceneConfig:
         return cls(**kw)
 
     def intrinsics(self) -> tuple[float, float, float, float]:
-        """Nominal ``(fx, fy, cx, cy)`` of the ``CameraInfo`` (centre = size/2 - 0.5)."""
+        """Nominal ``(fx, fy, cx, cy)`` of the ``CameraInfo`` (centre = size/2 - 0.5). Back-project
+        rendered images with :meth:`CalibrationScene.render_intrinsics` instead (Drake's renders
+        are half a pixel off this centre)."""
         f = self.focal_px_at_640 * self.width / 640.0
         return f, f, 0.5 * self.width - 0.5, 0.5 * self.height - 0.5
 
@@ -152,6 +169,18 @@ class CalibrationSceneConfig:
                 raise ConfigError(f"{w}.{name}={list(getattr(self, name))!r} must be [lo, hi] with "
                                   f"{lo_ok} <= lo <= hi" + (" <= 180" if name == "azimuth_range_deg" else ""))
         as_vector(w, "floor_rgba", self.floor_rgba, size=4)
+        if not (math.isfinite(self.floor_z) and -2.0 < self.floor_z <= 0.0):
+            raise ConfigError(f"{w}.floor_z={self.floor_z!r} must be in (-2, 0] m")
+        if self.bench_size_m:
+            b = as_vector(w, "bench_size_m", self.bench_size_m, size=2)
+            if np.any(b <= 0) or self.floor_z >= 0.0:
+                raise ConfigError(f"{w}.bench_size_m={list(self.bench_size_m)!r} must be two sizes > 0 m, with "
+                                  "floor_z < 0 (the bench fills the gap up to the base)")
+        if not isinstance(self.person, bool):
+            raise ConfigError(f"{w}.person={self.person!r} must be true or false")
+        as_vector(w, "person_position", self.person_position, size=3)
+        if not math.isfinite(self.person_yaw):
+            raise ConfigError(f"{w}.person_yaw={self.person_yaw!r} must be finite (rad)")
 
 
 @dataclasses.dataclass
@@ -176,6 +205,11 @@ class CalibrationDatasetConfig:
     composite_background: bool = True
     """Replace every non-robot pixel (floor included) by a procedural background (§10.2.1: the
     twin is overlaid on random backgrounds). False keeps the rendered floor."""
+    keep_floor_fraction: float = 0.0
+    """Share of the samples that keep the rendered floor instead of a composited background
+    (drawn after every other draw of the sample, so 0 leaves the data set unchanged) [NOT GIVEN;
+    §10.2.1 composites every image; a calibration sees the floor, so the training experiment
+    keeps it in 20 %]."""
     light_gain_range: list[float] = dataclasses.field(default_factory=lambda: [0.7, 1.3])
     """Per-sample brightness gain of the robot pixels (stand-in for the intermittent sun/sphere/
     area lights of §10.4; cheaper than several RenderEngineVtk light sets). [1, 1] = off."""
@@ -205,6 +239,8 @@ class CalibrationDatasetConfig:
             raise ConfigError(f"{w}.light_gain_range={list(self.light_gain_range)!r} must satisfy 0 < lo <= hi <= 3")
         if not (0.0 <= self.light_tint < 1.0):
             raise ConfigError(f"{w}.light_tint={self.light_tint!r} must be in [0, 1)")
+        if not (0.0 <= self.keep_floor_fraction <= 1.0):
+            raise ConfigError(f"{w}.keep_floor_fraction={self.keep_floor_fraction!r} must be in [0, 1]")
 
 
 # ------------------------------------------------------------------------------ pure numpy
@@ -309,6 +345,12 @@ class OracleRobotDetector:
     def mask(self, label) -> np.ndarray:
         return np.isin(np.asarray(label), self.robot_labels)
 
+    def robot_mask(self, rgb=None, label=None, depth=None) -> np.ndarray:
+        """The robot pixels (the label image's robot bodies): the T0 mask of the encoder input."""
+        if label is None:
+            raise ConfigError("OracleRobotDetector.robot_mask: the label image is required (T0 oracle)")
+        return self.mask(label)
+
     def detect(self, rgb, label=None, depth=None):
         if label is None:
             raise ConfigError("OracleRobotDetector.detect: the label image is required (T0 oracle)")
@@ -360,7 +402,7 @@ class DepthForegroundDetector:
         with np.errstate(invalid="ignore"):
             return valid & (bg - z > self.min_diff_m)
 
-    def detect(self, rgb=None, label=None, depth=None):
+    def _components(self, depth):
         import cv2
 
         if depth is None:
@@ -368,7 +410,19 @@ class DepthForegroundDetector:
         fg = self.foreground(depth).astype(np.uint8)
         if self.open_px > 1:
             fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((self.open_px, self.open_px), np.uint8))
-        n, _, stats, _ = cv2.connectedComponentsWithStats(fg, connectivity=8)
+        return cv2.connectedComponentsWithStats(fg, connectivity=8)
+
+    def robot_mask(self, rgb=None, label=None, depth=None) -> np.ndarray:
+        """The pixels of the largest foreground blob (the T1 robot mask; all False if none)."""
+        n, labels, stats, _ = self._components(depth)
+        if n <= 1:
+            return np.zeros(self.empty_depth.shape, dtype=bool)
+        return labels == 1 + int(np.argmax(stats[1:, 4]))
+
+    def detect(self, rgb=None, label=None, depth=None):
+        import cv2
+
+        n, _, stats, _ = self._components(depth)
         if n <= 1:
             return None
         areas = stats[1:, cv2.CC_STAT_AREA]
@@ -389,6 +443,14 @@ def _rt(T):
 
     T = np.asarray(T, dtype=float)
     return RigidTransform(RotationMatrix(T[:3, :3]), T[:3, 3])
+
+
+def _add_bench(scene_graph, config: "CalibrationSceneConfig") -> None:
+    from dnnism_drake.vision.scene import add_floor
+
+    if config.bench_size_m:
+        add_floor(scene_graph, size=tuple(float(v) for v in config.bench_size_m), thickness=-float(config.floor_z),
+                  top_z=0.0, rgba=(0.45, 0.45, 0.5, 1.0), label=201, name="bench")
 
 
 class CalibrationScene:
@@ -415,7 +477,14 @@ class CalibrationScene:
                                                        base_rpy=[0.0, 0.0, float(config.base_yaw)]))
         plant, sg = self.panda.plant, self.panda.scene_graph
         self.plant, self.scene_graph = plant, sg
-        self.floor = add_floor(sg, rgba=list(config.floor_rgba))
+        self.floor = add_floor(sg, rgba=list(config.floor_rgba), top_z=float(config.floor_z))
+        _add_bench(sg, config)
+        self.person = None
+        if config.person:
+            from dnnism_drake.hri.human import HumanConfig, add_human
+
+            self.person = add_human(builder, sg, HumanConfig(position=list(config.person_position),
+                                                             yaw=float(config.person_yaw), proximity=False))
         cam_cfg = config.camera_config()
         self.camera = add_rgbd_camera(builder, sg, cam_cfg, name="calib_camera")
         self.robot_labels = sorted(int(b) for b in plant.GetBodyIndices(self.panda.model_instance))
@@ -427,7 +496,8 @@ class CalibrationScene:
             # robot from a second renderer of the same SceneGraph).
             eb = DiagramBuilder()
             esg = eb.AddSystem(SceneGraph())
-            add_floor(esg, rgba=list(config.floor_rgba))
+            add_floor(esg, rgba=list(config.floor_rgba), top_z=float(config.floor_z))
+            _add_bench(esg, config)
             ecam = add_rgbd_camera(eb, esg, dataclasses.replace(cam_cfg, render_label=False), name="calib_camera_empty")
             self.empty_sensor = ecam.sensor
             self._empty_camera = ecam
@@ -502,6 +572,60 @@ class CalibrationScene:
 # ------------------------------------------------------------------------------ dataset
 
 
+def _dataset_scene(config: "CalibrationDatasetConfig", scene):
+    sc = config.scene
+    if scene is None:
+        return CalibrationScene(dataclasses.replace(sc, empty_scene_renderer=False))
+    if (scene.config.width, scene.config.height) != (sc.width, sc.height):
+        raise ConfigError(f"generate_dataset: scene is {scene.config.width}x{scene.config.height}, config "
+                          f"asks {sc.width}x{sc.height}")
+    return scene
+
+
+def dataset_backgrounds(config: "CalibrationDatasetConfig") -> np.ndarray:
+    """The seeded background pool ``(B, H, W, 3)`` of a data set (also its negatives)."""
+    rng = np.random.default_rng([config.seed, 1_000_003])
+    sc = config.scene
+    return np.stack([procedural_background(rng, sc.width, sc.height) for _ in range(config.num_backgrounds)])
+
+
+def iter_samples(config: Optional["CalibrationDatasetConfig"] = None, *, scene: Optional["CalibrationScene"] = None,
+                 start: int = 0, stop: Optional[int] = None, backgrounds=None):
+    """Yields the samples ``start .. stop-1`` of :func:`generate_dataset` one at a time (a dict
+    per sample with the keys of :func:`generate_dataset` without the leading N axis, plus
+    ``index``), so a large data set can be resized or cropped on the fly instead of being held
+    at full resolution (2400 samples at 640x480 are ~7 GB). Sample ``i`` is the same whatever
+    ``start`` is."""
+    config = CalibrationDatasetConfig() if config is None else config
+    config.validate()
+    scene = _dataset_scene(config, scene)
+    backgrounds = dataset_backgrounds(config) if backgrounds is None else backgrounds
+    q_hc = np.asarray(config.scene.q_hc, dtype=float)
+    stop = config.num_samples if stop is None else min(int(stop), config.num_samples)
+    for i in range(int(start), stop):
+        rng = np.random.default_rng([config.seed, i])
+        k = i % len(q_hc)
+        q = np.clip(q_hc[k] + rng.uniform(-1, 1, 7) * config.q_jitter_rad, Q_MIN, Q_MAX)
+        position, target = config.scene.sample_camera_pose(rng)
+        b = int(rng.integers(0, config.num_backgrounds))
+        gain = rng.uniform(*config.light_gain_range)
+        tint = rng.uniform(-1, 1, 3) * config.light_tint
+        keep_floor = config.keep_floor_fraction > 0.0 and rng.uniform() < config.keep_floor_fraction
+        t1 = time.perf_counter()
+        s = scene.render(q, position, target)
+        render_s = time.perf_counter() - t1
+        mask = s["robot_mask"]
+        lit = relight(s["rgb"], mask, gain, tint)
+        use_bg = config.composite_background and not keep_floor
+        out = dict(index=i, rgb=composite(lit, mask, backgrounds[b]) if use_bg else lit,
+                   rgb_clean=s["rgb"], robot_only=np.where(mask[..., None], lit, 0).astype(np.uint8),
+                   bbox=np.asarray(list(s["bbox"]) if s["bbox"] is not None else [-1, -1, -1, -1], np.int64),
+                   q_hc_index=k, background_index=b, render_s=render_s)
+        for key in ("depth", "label", "robot_mask", "X_WC", "X_BC", "X_CB", "q"):
+            out[key] = s[key]
+        yield out
+
+
 def generate_dataset(config: Optional[CalibrationDatasetConfig] = None, *, scene: Optional[CalibrationScene] = None,
                      progress=None) -> dict:
     """Renders ``config.num_samples`` seeded samples (spec §5.3 item 21). Deterministic per seed.
@@ -509,7 +633,7 @@ def generate_dataset(config: Optional[CalibrationDatasetConfig] = None, *, scene
     Sample ``i`` uses configuration ``q_hc[i % n_hc]`` plus a uniform jitter, a camera pose drawn
     by :meth:`CalibrationSceneConfig.sample_camera_pose`, a background from the pool and a
     lighting gain/tint; the draws of sample ``i`` come from ``default_rng([seed, i])``, so a
-    sample does not depend on how many samples precede it.
+    sample does not depend on how many samples precede it (:func:`iter_samples` streams them).
 
     Returns:
         dict of arrays: ``rgb`` (N, H, W, 3) uint8 (composited), ``rgb_clean`` (N, H, W, 3) the
@@ -522,44 +646,21 @@ def generate_dataset(config: Optional[CalibrationDatasetConfig] = None, *, scene
     """
     config = CalibrationDatasetConfig() if config is None else config
     config.validate()
-    sc = config.scene
     t0 = time.perf_counter()
-    if scene is None:
-        scene = CalibrationScene(dataclasses.replace(sc, empty_scene_renderer=False))
-    elif (scene.config.width, scene.config.height) != (sc.width, sc.height):
-        raise ConfigError(f"generate_dataset: scene is {scene.config.width}x{scene.config.height}, config "
-                          f"asks {sc.width}x{sc.height}")
+    scene = _dataset_scene(config, scene)
     build_s = time.perf_counter() - t0
-    W, H, N = sc.width, sc.height, config.num_samples
-    bg_rng = np.random.default_rng([config.seed, 1_000_003])
-    backgrounds = np.stack([procedural_background(bg_rng, W, H) for _ in range(config.num_backgrounds)])
-    q_hc = np.asarray(sc.q_hc, dtype=float)
-    out = {k: [] for k in ("rgb", "rgb_clean", "robot_only", "depth", "label", "robot_mask", "bbox", "X_WC",
-                           "X_BC", "X_CB", "q", "q_hc_index", "background_index")}
+    N = config.num_samples
+    backgrounds = dataset_backgrounds(config)
+    keys = ("rgb", "rgb_clean", "robot_only", "depth", "label", "robot_mask", "bbox", "X_WC", "X_BC", "X_CB", "q",
+            "q_hc_index", "background_index")
+    out = {k: [] for k in keys}
     render_s = 0.0
-    for i in range(N):
-        rng = np.random.default_rng([config.seed, i])
-        k = i % len(q_hc)
-        q = np.clip(q_hc[k] + rng.uniform(-1, 1, 7) * config.q_jitter_rad, Q_MIN, Q_MAX)
-        position, target = sc.sample_camera_pose(rng)
-        b = int(rng.integers(0, config.num_backgrounds))
-        gain = rng.uniform(*config.light_gain_range)
-        tint = rng.uniform(-1, 1, 3) * config.light_tint
-        t1 = time.perf_counter()
-        s = scene.render(q, position, target)
-        render_s += time.perf_counter() - t1
-        mask = s["robot_mask"]
-        lit = relight(s["rgb"], mask, gain, tint)
-        out["rgb"].append(composite(lit, mask, backgrounds[b]) if config.composite_background else lit)
-        out["rgb_clean"].append(s["rgb"])
-        out["robot_only"].append(np.where(mask[..., None], lit, 0).astype(np.uint8))
-        for key in ("depth", "label", "robot_mask", "X_WC", "X_BC", "X_CB", "q"):
+    for s in iter_samples(config, scene=scene, backgrounds=backgrounds):
+        for key in keys:
             out[key].append(s[key])
-        out["bbox"].append(list(s["bbox"]) if s["bbox"] is not None else [-1, -1, -1, -1])
-        out["q_hc_index"].append(k)
-        out["background_index"].append(b)
+        render_s += s["render_s"]
         if progress is not None:
-            progress(i, N)
+            progress(s["index"], N)
     data = {key: np.asarray(v) for key, v in out.items()}
     data["bbox"] = data["bbox"].astype(np.int64)
     data["backgrounds"] = backgrounds
@@ -567,6 +668,155 @@ def generate_dataset(config: Optional[CalibrationDatasetConfig] = None, *, scene
     data["robot_labels"] = np.asarray(scene.robot_labels)
     data["timing"] = dict(build_s=build_s, render_ms_per_sample=1e3 * render_s / N,
                           total_s=time.perf_counter() - t0)
+    return data
+
+
+# ------------------------------------------------------------------------------ orientation grid
+
+
+@dataclasses.dataclass
+class OrientationGridConfig:
+    """The orientation grid of the lookup tables LT_R (Table 10.1) and of the CDA's training set
+    (§10.2.2: k = 144 parts, 10 images each, 128x128) [UNSURE, spec §2.2.2].
+
+    A cell is a viewing direction of the camera onto the robot: azimuth ``a`` about the base's
+    vertical axis (from the robot's +x) and elevation ``e`` of the line of sight above the
+    horizontal; the camera is upright (no roll: image "up" = world +z). Each render of a cell
+    draws a horizontal distance from the scene's ``distance_range_m``, a look-at jitter, a
+    background and a lighting gain, and puts the camera at
+    ``target + d (cos a, sin a, tan e)``. The default 36 x 4 = 144 cells are spec §2.2.2's
+    proposal (Table 10.1's 10° step in azimuth; the elevations span E1's 9-30°).
+    """
+
+    azimuth_deg: list[float] = dataclasses.field(default_factory=lambda: [float(a) for a in range(-180, 180, 10)])
+    """Cell azimuths, deg [UNSURE: spec §2.2.2 proposes 36 yaw values at 10°]. The full circle,
+    so a camera anywhere around the robot is covered (E1 only uses +-60°)."""
+    elevation_deg: list[float] = dataclasses.field(default_factory=lambda: [8.0, 16.0, 24.0, 32.0])
+    """Cell elevations of the line of sight, deg [UNSURE: spec §2.2.2 proposes 4 camera tilts].
+    E1's cameras (0.9-1.5 m high, 1.8-2.8 m away, aiming at 0.45 m) see the robot at 9-30°."""
+    renders_per_cell: int = 10
+    """Images per cell (§10.2.2: 10 synthetic images per part)."""
+    composite_fraction: float = 0.8
+    """Share of the renders whose non-robot pixels are replaced by a procedural background; the
+    rest keep the rendered floor, the background a calibration actually sees [NOT GIVEN]."""
+    num_backgrounds: int = 50
+    """Size of the background pool (§10.4: 50 backgrounds)."""
+    light_gain_range: list[float] = dataclasses.field(default_factory=lambda: [0.7, 1.3])
+    """Per-render brightness gain of the robot pixels (as :class:`CalibrationDatasetConfig`)."""
+    light_tint: float = 0.1
+    """Per-channel colour-cast half-width (as :class:`CalibrationDatasetConfig`)."""
+    seed: int = 0
+    """Seed of every draw (distances, jitters, backgrounds, lighting)."""
+
+    @classmethod
+    def ci(cls, **overrides) -> "OrientationGridConfig":
+        """A CI grid: azimuths -80..80 at 20° (E1's range), 2 elevations, 2 renders per cell."""
+        kw = dict(azimuth_deg=[float(a) for a in range(-80, 81, 20)], elevation_deg=[12.0, 26.0], renders_per_cell=2,
+                  num_backgrounds=4)
+        kw.update(overrides)
+        return cls(**kw)
+
+    @property
+    def num_cells(self) -> int:
+        return len(self.azimuth_deg) * len(self.elevation_deg)
+
+    def cells(self) -> np.ndarray:
+        """``(k, 2)`` the (azimuth, elevation) of each cell in deg (elevation varies fastest)."""
+        return np.array([(float(a), float(e)) for a in self.azimuth_deg for e in self.elevation_deg])
+
+    def validate(self) -> None:
+        w = "OrientationGridConfig"
+        if not self.azimuth_deg or any(not (math.isfinite(a) and -360.0 <= a <= 360.0) for a in self.azimuth_deg):
+            raise ConfigError(f"{w}.azimuth_deg={self.azimuth_deg!r} must list >= 1 finite angle in [-360, 360] deg")
+        if not self.elevation_deg or any(not (math.isfinite(e) and -80.0 < e < 80.0) for e in self.elevation_deg):
+            raise ConfigError(f"{w}.elevation_deg={self.elevation_deg!r} must list >= 1 angle in (-80, 80) deg")
+        for name in ("renders_per_cell", "num_backgrounds"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ConfigError(f"{w}.{name}={v!r} must be an integer >= 1")
+        if not (0.0 <= self.composite_fraction <= 1.0):
+            raise ConfigError(f"{w}.composite_fraction={self.composite_fraction!r} must be in [0, 1]")
+        g = as_vector(w, "light_gain_range", self.light_gain_range, size=2)
+        if not (0.0 < g[0] <= g[1] <= 3.0):
+            raise ConfigError(f"{w}.light_gain_range={list(self.light_gain_range)!r} must satisfy 0 < lo <= hi <= 3")
+        if not (0.0 <= self.light_tint < 1.0):
+            raise ConfigError(f"{w}.light_tint={self.light_tint!r} must be in [0, 1)")
+
+
+def render_orientation_set(scene: "CalibrationScene", grid: Optional[OrientationGridConfig] = None, q=None, *,
+                           crop_size: int = 128, crop_margin: float = 0.1, mask_size: int = 32,
+                           q_index: int = 0, progress=None) -> dict:
+    """Renders the orientation set of one configuration ``q`` (spec §2.2.2): every grid cell
+    ``renders_per_cell`` times, and returns only the crops (a 1440-render set at 640x480 would
+    be 1.3 GB per image kind).
+
+    The draws of render ``r`` of cell ``j`` come from ``default_rng([seed, q_index, j, r])``.
+
+    Returns:
+        dict with ``input`` (N, n, n, 3) uint8 (the crop of the composited or floor image: the
+        encoder input), ``target`` (N, n, n, 3) (the robot-only crop: the denoising target),
+        ``mask`` (N, m, m) float32 (the robot-mask crop, area-averaged: the T0 encoder input),
+        ``bbox`` (N, 4), ``X_CB`` (N, 4, 4) (the true ``T_b^c``), ``cell_index`` (N,),
+        ``box_depth`` (N, 21) (the depth percentiles 0, 5, ..., 100 inside the box, m),
+        ``cells`` (k, 2) deg, ``q`` (7,), ``intrinsics`` (4,), ``render_s`` (total).
+        Renders where the robot leaves the image (box touching the border) are skipped;
+        a cell left empty raises.
+    """
+    from dnnism_drake.vision.calibration_math import box_depth_percentiles, crop_box
+
+    grid = OrientationGridConfig() if grid is None else grid
+    grid.validate()
+    sc = scene.config
+    q = np.asarray(sc.q_hc[0] if q is None else q, dtype=float).reshape(7)
+    W, H = sc.width, sc.height
+    bg_rng = np.random.default_rng([grid.seed, 1_000_003])
+    backgrounds = [procedural_background(bg_rng, W, H) for _ in range(grid.num_backgrounds)]
+    out = {k: [] for k in ("input", "target", "mask", "bbox", "X_CB", "cell_index", "box_depth")}
+    render_s = 0.0
+    cells = grid.cells()
+    base = np.asarray(scene.X_WB)[:3, 3]
+    yaw = float(sc.base_yaw)
+    total = len(cells) * grid.renders_per_cell
+    for j, (a_deg, e_deg) in enumerate(cells):
+        a = math.radians(a_deg) + yaw
+        t_e = math.tan(math.radians(e_deg))
+        for r in range(grid.renders_per_cell):
+            rng = np.random.default_rng([grid.seed, int(q_index), j, r])
+            d = rng.uniform(*sc.distance_range_m)
+            target = np.asarray(sc.look_at, float) + rng.uniform(-1.0, 1.0, 3) * sc.look_at_jitter_m
+            target = target - np.asarray(sc.base_xyz, float) + base
+            position = target + d * np.array([math.cos(a), math.sin(a), t_e])
+            use_bg = rng.uniform() < grid.composite_fraction
+            b = int(rng.integers(0, grid.num_backgrounds))
+            gain = rng.uniform(*grid.light_gain_range)
+            tint = rng.uniform(-1, 1, 3) * grid.light_tint
+            t1 = time.perf_counter()
+            s = scene.render(q, position, target)
+            render_s += time.perf_counter() - t1
+            box = s["bbox"]
+            if progress is not None:
+                progress(j * grid.renders_per_cell + r, total)
+            if box is None or box[0] <= 0 or box[1] <= 0 or box[2] >= W - 1 or box[3] >= H - 1:
+                continue
+            mask = s["robot_mask"]
+            lit = relight(s["rgb"], mask, gain, tint)
+            img = composite(lit, mask, backgrounds[b]) if use_bg else lit
+            out["input"].append(crop_box(img, box, crop_size, crop_margin))
+            out["target"].append(crop_box(np.where(mask[..., None], lit, 0).astype(np.uint8), box, crop_size,
+                                          crop_margin))
+            out["mask"].append(crop_box(mask.astype(np.float32), box, mask_size, crop_margin))
+            out["bbox"].append(list(box))
+            out["X_CB"].append(s["X_CB"])
+            out["cell_index"].append(j)
+            out["box_depth"].append(box_depth_percentiles(s["depth"], box))
+    counts = np.bincount(np.asarray(out["cell_index"], dtype=np.int64), minlength=len(cells))
+    if np.any(counts == 0):
+        raise ConfigError(f"render_orientation_set: cells {cells[counts == 0].tolist()} (azimuth, elevation deg) never "
+                          "show the whole robot; narrow OrientationGridConfig or the scene's distance_range_m")
+    data = {k: np.asarray(v) for k, v in out.items()}
+    data["bbox"] = data["bbox"].astype(np.int64)
+    data["cell_index"] = data["cell_index"].astype(np.int64)
+    data.update(cells=cells, q=q, intrinsics=np.asarray(scene.render_intrinsics()), render_s=render_s)
     return data
 
 

@@ -34,15 +34,19 @@ from dnnism_drake.errors import ConfigError, as_matrix, as_vector, check_positiv
 
 __all__ = [
     "PositionGuessConfig", "OrientationGuessConfig", "PcaEncoderConfig", "IcpConfig", "HandEyeCalibrationConfig",
-    "box_reference_pixel", "position_first_guess", "DepthLookupTable",
+    "box_reference_pixel", "position_first_guess", "DepthLookupTable", "ray_rotation", "box_depth_percentiles",
+    "BOX_DEPTH_PERCENTILES",
     "elementary_rotation", "euler_to_matrix", "matrix_to_euler", "euler_grid", "rotation_angle", "rotation_mean",
     "OrientationLookupTable", "VoteResult", "vote_rotations",
-    "Encoder", "PcaEncoder", "crop_box",
+    "Encoder", "PcaEncoder", "MaskEncoder", "crop_box",
     "IcpStage", "IcpResult", "icp_refine",
     "PoseError", "pose_error", "in_icp_basin", "make_transform",
 ]
 
 _REFERENCE_POINTS = ("bottom_center", "center")
+_LOOKUP_KEYS = ("height", "box", "depth")
+#: The percentiles of the box's depths stored per LT_z entry (the "depth" key reads one of them).
+BOX_DEPTH_PERCENTILES = np.arange(0.0, 101.0, 5.0)
 
 
 # =============================================================================== configs
@@ -64,6 +68,28 @@ class PositionGuessConfig:
     lookup_neighbors: int = 1
     """k of the LT_z query [NOT GIVEN]: 1 = nearest box (ẑ = z_j*), k > 1 = inverse-distance
     weighted mean over the k nearest boxes (spec §2.2.1 allows both)."""
+    lookup_key: str = "depth"
+    """How the box indexes LT_z [UNSURE, spec §2.2.1: the dissertation says only that the box's
+    "UV coordinates" index the table]. "box": the literal reading, ``ẑ = z_j*`` of the nearest
+    stored box ``j* = argmin_j ||b - b_j||`` (4-D; depends on where the robot is in the image);
+    "height": the pinhole scale law ``h ≈ f_y H / z`` over the entries of the same orientation
+    cell (the LT_R match of the same crop), ``ẑ = mean_j z_j h_j / h`` and offsets
+    ``o = mean_j o_j z_j / ẑ`` (position- and range-invariant). Measured with T0 boxes at
+    640x480, 10 E1 poses, q_hc,1, a 76-cell table with 2 renders per cell: "box" 1.7-21.6 cm,
+    "height" 0.6-3.7 cm. Falls back to "box" when no cell is given. "depth" (the default) [NOT IN
+    DISS.; spec §2.2.1's engineering alternative for an RGB-D camera, whose depth ICP needs anyway]:
+    ``ẑ`` = the ``depth_percentile``-th percentile of the valid depths inside the box plus the
+    cell's mean offset from that percentile to the base origin's depth; robust to a box a few
+    pixels off, which the "height" key turns into a proportional depth error. Measured on the 10
+    E1 poses (144-cell grid, 3 renders per cell): first-guess translation error median / max
+    1.0 / 2.8 cm (T0) and 1.8 / 5.5 cm (T1) against 3.2 / 5.3 and 5.6 / 9.4 cm with "height";
+    ``calibrate-camera`` reports both. Without a box depth it falls back to "height"."""
+    depth_percentile: float = 30.0
+    """The box-depth percentile of the "depth" key [NOT GIVEN]: low enough to be on the robot
+    (the nearest object in its box), high enough to ignore a few floor pixels in front of the base
+    that a loose box takes in; measured over 10 E1 poses, the offset to the base depth varies by
+    2-3 cm (std) at 30 against 6-12 cm at 5-10. Any multiple of 5 in [0, 100]
+    (:data:`BOX_DEPTH_PERCENTILES`)."""
     use_offsets: bool = True
     """Add the stored pixel offset (projected base origin minus the box reference pixel) of the
     LT_z entry to the reference pixel [NOT IN DISS.; spec §2.2.1 "better"]: absorbs the ~0.1 m
@@ -73,6 +99,11 @@ class PositionGuessConfig:
         if self.reference_point not in _REFERENCE_POINTS:
             raise ConfigError(f"{where}.reference_point={self.reference_point!r} must be one of {_REFERENCE_POINTS}")
         _check_int(where, "lookup_neighbors", self.lookup_neighbors, 1)
+        if self.lookup_key not in _LOOKUP_KEYS:
+            raise ConfigError(f"{where}.lookup_key={self.lookup_key!r} must be one of {_LOOKUP_KEYS}")
+        if float(self.depth_percentile) not in BOX_DEPTH_PERCENTILES.tolist():
+            raise ConfigError(f"{where}.depth_percentile={self.depth_percentile!r} must be one of "
+                              f"{BOX_DEPTH_PERCENTILES.tolist()}")
         _check_bool(where, "use_offsets", self.use_offsets)
 
 
@@ -89,6 +120,11 @@ class OrientationGuessConfig:
     §2.2.2 proposes the LT granularity ε = 10°, the Table 10.1 step]."""
     n_hc: int = 3
     """Number of calibration configurations q_hc,i [NOT GIVEN; spec §2.2.2 proposes 3]."""
+    ray_correction: bool = True
+    """Store and read the orientations relative to the ray through the box centre
+    (:func:`ray_rotation`) [NOT IN DISS.]: makes the lookup independent of where the robot is in
+    the image (E1's look-at jitter turns the camera by up to ~2°; a user's camera may see the
+    robot 20-30° off-axis). False = the literal table of ``R_b^c``."""
 
     def validate(self, where: str = "OrientationGuessConfig") -> None:
         _check_convention(where, self.convention)
@@ -96,6 +132,7 @@ class OrientationGuessConfig:
         if self.vote_threshold_deg > 180.0:
             raise ConfigError(f"{where}.vote_threshold_deg={self.vote_threshold_deg!r} must be in (0, 180]")
         _check_int(where, "n_hc", self.n_hc, 1)
+        _check_bool(where, "ray_correction", self.ray_correction)
 
 
 @dataclasses.dataclass
@@ -177,6 +214,24 @@ class HandEyeCalibrationConfig:
     E1 / P20: 5 cm, VERIFIED-HERE in the spec's prototype]."""
     basin_rotation_deg: float = 10.0
     """... and its rotation error is <= this [NOT GIVEN; spec §3.2 E1: 10°]."""
+    mask_crop_px: int = 32
+    """Side of the mask crop the T0 encoder reads (spec §5.4: "downsampled to 32x32")."""
+    target_margin_px: int = 10
+    """ICP target ``K^c`` = the depth pixels in the detector's box dilated by this many pixels
+    (spec §2.2.3 "restrict the target to the depth pixels inside the (dilated) YOLO box"): the
+    margin absorbs a detector box a few pixels short; the floor and clutter inside the box are
+    dropped by the coarse-to-fine distances [NOT GIVEN]."""
+    model_spacing_m: float = 0.01
+    """Sample spacing of the twin's surface points ``R^b`` (spec §2.2.3: surface samples voxelised
+    at 0.01 m)."""
+    visible_model_only: bool = False
+    """Keep only the twin points open3d's hidden-point removal sees from the camera centre that
+    the first guess implies (spec §2.2.3 optional improvement against the bias of matching the
+    hidden side) [NOT IN DISS.]."""
+    icp_frames: str = "first"
+    """Frames ICP runs on: "first" (the first configuration's frame, as Fig. 10.8's single
+    registration) or "best" (every frame from the same first guess, the result of the highest
+    fitness kept) [NOT GIVEN]."""
 
     def validate(self, where: str = "HandEyeCalibrationConfig") -> None:
         self.position.validate(f"{where}.position")
@@ -185,6 +240,12 @@ class HandEyeCalibrationConfig:
         self.icp.validate(f"{where}.icp")
         check_positive(where, "basin_translation_cm", self.basin_translation_cm)
         check_positive(where, "basin_rotation_deg", self.basin_rotation_deg)
+        _check_int(where, "mask_crop_px", self.mask_crop_px, 1)
+        _check_int(where, "target_margin_px", self.target_margin_px, 0)
+        check_positive(where, "model_spacing_m", self.model_spacing_m)
+        _check_bool(where, "visible_model_only", self.visible_model_only)
+        if self.icp_frames not in ("first", "best"):
+            raise ConfigError(f"{where}.icp_frames={self.icp_frames!r} must be 'first' or 'best'")
 
 
 def _check_int(where: str, name: str, v, lo: int) -> int:
@@ -254,21 +315,29 @@ def position_first_guess(box, fx: float, fy: float, cx: float, cy: float, z_hat:
 
 
 class DepthLookupTable:
-    """The lookup table ``LT_z = {(b_j, z_j[, o_j])}`` of §10.2.1 (spec §2.2.1) [UNSURE].
+    """The lookup table ``LT_z = {(b_j, z_j[, o_j][, c_j])}`` of §10.2.1 (spec §2.2.1) [UNSURE].
 
-    Built offline from renders of the robot (in the calibration configuration) at known
-    camera-frame positions: ``b_j`` the box, ``z_j`` the depth of the base origin and,
-    optionally, ``o_j`` = (projected base origin) - (box reference pixel), in pixels. The query
-    (:meth:`query`) is the nearest box ``j* = argmin_j ||b - b_j||`` (k = 1) or the
-    inverse-distance-weighted mean of the k nearest.
+    Built offline from renders of the robot (in one calibration configuration) at known
+    camera-frame positions: ``b_j`` the box, ``z_j`` the depth of the base origin, optionally
+    ``o_j`` = (projected base origin) - (box reference pixel) in pixels, and ``c_j`` the
+    orientation cell of the render (the LT_R row it belongs to). Two queries
+    (:attr:`PositionGuessConfig.lookup_key`):
+
+    * ``"box"`` (:meth:`query`): the nearest box ``j* = argmin_j ||b - b_j||`` (k = 1) or the
+      inverse-distance-weighted mean of the k nearest; the literal reading.
+    * ``"height"`` (:meth:`query_scaled`): the entries of one orientation cell ``c``; by the
+      pinhole scale law (box height ``h ∝ 1/z`` at a fixed view), ``ẑ = mean_{c_j = c} z_j h_j / h``
+      and ``o = mean_{c_j = c} o_j z_j / ẑ`` (pixel offsets also scale with ``1/z``). Box
+      heights count pixels, ``h = v_max - v_min + 1`` (inclusive indices).
 
     Args:
         boxes: ``(n, 4)`` boxes ``(u_min, v_min, u_max, v_max)``.
         depths: ``(n,)`` depths ``z_j`` (m, > 0).
         offsets: optional ``(n, 2)`` pixel offsets ``o_j``.
+        cells: optional ``(n,)`` integer orientation cells ``c_j``.
     """
 
-    def __init__(self, boxes, depths, offsets=None):
+    def __init__(self, boxes, depths, offsets=None, cells=None, box_depths=None):
         self.boxes = as_matrix("DepthLookupTable", "boxes", boxes, cols=4)
         n = self.boxes.shape[0]
         if n < 1:
@@ -277,10 +346,25 @@ class DepthLookupTable:
         if np.any(~(self.depths > 0)):
             raise ConfigError(f"DepthLookupTable: depths={self.depths.tolist()!r} must all be > 0")
         self.offsets = None if offsets is None else as_matrix("DepthLookupTable", "offsets", offsets, rows=n, cols=2)
+        self.cells = None
+        if cells is not None:
+            c = np.asarray(cells).reshape(-1)
+            if c.shape[0] != n or not np.issubdtype(c.dtype, np.integer):
+                raise ConfigError(f"DepthLookupTable: cells must be {n} integers (one per box)")
+            self.cells = c.astype(np.int64)
+        self.box_depths = None
+        if box_depths is not None:
+            self.box_depths = as_matrix("DepthLookupTable", "box_depths", box_depths, rows=n,
+                                        cols=BOX_DEPTH_PERCENTILES.size)
+        heights = self.boxes[:, 3] - self.boxes[:, 1] + 1.0
+        if np.any(~(heights > 0)):
+            raise ConfigError("DepthLookupTable: every box needs v_max >= v_min")
+        self._zh = self.depths * heights
+        self._oz = None if self.offsets is None else self.offsets * self.depths[:, None]
 
     @classmethod
     def from_projections(cls, boxes, base_origins_C, fx: float, fy: float, cx: float, cy: float, *,
-                         reference_point: str = "bottom_center") -> "DepthLookupTable":
+                         reference_point: str = "bottom_center", cells=None, box_depths=None) -> "DepthLookupTable":
         """Builds ``LT_z`` from the boxes and the true base origins ``p_b^c`` (``(n, 3)``, camera
         frame) of the renders: ``z_j`` = their depth, ``o_j`` = projected origin - reference pixel."""
         B = as_matrix("DepthLookupTable", "boxes", boxes, cols=4)
@@ -290,13 +374,14 @@ class DepthLookupTable:
                               "(z > 0)")
         uv = np.column_stack([fx * P[:, 0] / P[:, 2] + cx, fy * P[:, 1] / P[:, 2] + cy])
         ref = np.array([box_reference_pixel(b, reference_point) for b in B])
-        return cls(B, P[:, 2], uv - ref)
+        return cls(B, P[:, 2], uv - ref, cells, box_depths)
 
     def __len__(self) -> int:
         return int(self.boxes.shape[0])
 
     def query(self, box, k: int = 1) -> tuple[float, np.ndarray]:
-        """Returns ``(ẑ, offset_px)`` for the box (offset zero when the table stores none)."""
+        """The ``"box"`` key: ``(ẑ, offset_px)`` of the nearest box(es) (offset zero when the table
+        stores none)."""
         b = _as_box("DepthLookupTable.query", box)
         k = min(_check_int("DepthLookupTable.query", "k", k, 1), len(self))
         d = np.linalg.norm(self.boxes - b, axis=1)
@@ -311,15 +396,98 @@ class DepthLookupTable:
         off = np.zeros(2) if self.offsets is None else w @ self.offsets[idx]
         return z, off
 
+    def _cell_offsets(self, sel, z: float) -> np.ndarray:
+        """The cell's pixel offsets rescaled to the depth ``z`` (offsets scale with 1/z)."""
+        return np.zeros(2) if self._oz is None else np.mean(self._oz[sel], axis=0) / z
+
+    def query_scaled(self, box, cell: int) -> tuple[float, np.ndarray]:
+        """The ``"height"`` key: ``(ẑ, offset_px)`` by the scale law over the entries of ``cell``."""
+        if self.cells is None:
+            raise ConfigError("DepthLookupTable.query_scaled: the table stores no cells (build it with cells=)")
+        b = _as_box("DepthLookupTable.query_scaled", box)
+        sel = self.cells == int(cell)
+        if not np.any(sel):
+            raise ConfigError(f"DepthLookupTable.query_scaled: cell={cell!r} has no entry")
+        h = b[3] - b[1] + 1.0
+        z = float(np.mean(self._zh[sel]) / h)
+        off = self._cell_offsets(sel, z)
+        return z, off
+
+    def query_depth(self, box_depth: float, cell: int, percentile: float = 30.0) -> tuple[float, np.ndarray]:
+        """The ``"depth"`` key: ``ẑ = d + mean_{c_j = c} (z_j - d_j)`` with ``d`` the query box's
+        depth percentile and ``d_j`` the entries' (same percentile), and the offsets rescaled to
+        ``ẑ`` as in :meth:`query_scaled`."""
+        if self.cells is None or self.box_depths is None:
+            raise ConfigError("DepthLookupTable.query_depth: the table stores no cells or box depths (build it "
+                              "with cells= and box_depths=)")
+        k = int(np.flatnonzero(BOX_DEPTH_PERCENTILES == float(percentile))[0]) if float(percentile) in \
+            BOX_DEPTH_PERCENTILES.tolist() else None
+        if k is None:
+            raise ConfigError(f"DepthLookupTable.query_depth: percentile={percentile!r} must be one of "
+                              f"{BOX_DEPTH_PERCENTILES.tolist()}")
+        sel = self.cells == int(cell)
+        if not np.any(sel):
+            raise ConfigError(f"DepthLookupTable.query_depth: cell={cell!r} has no entry")
+        d = float(box_depth)
+        if not (math.isfinite(d) and d > 0):
+            raise ConfigError(f"DepthLookupTable.query_depth: box_depth={box_depth!r} must be a depth > 0 m")
+        z = d + float(np.mean(self.depths[sel] - self.box_depths[sel, k]))
+        off = self._cell_offsets(sel, z)
+        return z, off
+
     def first_guess(self, box, fx: float, fy: float, cx: float, cy: float,
-                    config: Optional[PositionGuessConfig] = None) -> np.ndarray:
-        """``p̂_b^c`` (10.5) with ``ẑ`` and the offset from this table."""
+                    config: Optional[PositionGuessConfig] = None, cell: Optional[int] = None,
+                    box_depth: Optional[float] = None) -> np.ndarray:
+        """``p̂_b^c`` (10.5) with ``ẑ`` and the offset from this table. The ``"height"`` key needs
+        the orientation ``cell`` of the same crop, the ``"depth"`` key also the query's box depth
+        percentile ``box_depth`` (:func:`box_depth_percentiles`); without them (or without stored
+        cells / box depths) the ``"box"`` key is used."""
         c = config or PositionGuessConfig()
         c.validate()
-        z, off = self.query(box, c.lookup_neighbors)
+        if (c.lookup_key == "depth" and cell is not None and box_depth is not None and self.cells is not None
+                and self.box_depths is not None):
+            z, off = self.query_depth(box_depth, cell, c.depth_percentile)
+        elif c.lookup_key in ("height", "depth") and cell is not None and self.cells is not None:
+            z, off = self.query_scaled(box, cell)
+        else:
+            z, off = self.query(box, c.lookup_neighbors)
         if not c.use_offsets:
             off = np.zeros(2)
         return position_first_guess(box, fx, fy, cx, cy, z, reference_point=c.reference_point, offset_px=off)
+
+
+def box_depth_percentiles(depth, box) -> np.ndarray:
+    """The :data:`BOX_DEPTH_PERCENTILES` of the valid depths (finite, > 0) inside ``box``
+    (inclusive pixel indices); NaN where the box holds no valid depth."""
+    b = [int(round(v)) for v in _as_box("box_depth_percentiles", box)]
+    z = np.asarray(depth, dtype=float)
+    z = z[max(b[1], 0):b[3] + 1, max(b[0], 0):b[2] + 1]
+    z = z[np.isfinite(z) & (z > 0)]
+    if z.size == 0:
+        return np.full(BOX_DEPTH_PERCENTILES.size, np.nan)
+    return np.percentile(z, BOX_DEPTH_PERCENTILES)
+
+
+def ray_rotation(box, fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """``R_c^v``: the smallest rotation taking the optical axis ``e_z`` to the ray through the box
+    centre ``d ∝ [(u_c - c_x)/f_x, (v_c - c_y)/f_y, 1]`` (Rodrigues about ``e_z x d``).
+
+    A crop of an off-centre object looks (to first order) like the image of a camera turned by
+    ``R_c^v`` to face it, so the orientation a crop encodes is ``R_b^v = (R_c^v)^T R_b^c``, not
+    ``R_b^c``. The lookup tables store ``R_b^v`` and the query returns ``R_c^v R̂_b^v``
+    (:attr:`OrientationGuessConfig.ray_correction`; not in the dissertation, whose LT
+    implicitly assumes the robot near the image centre).
+    """
+    b = _as_box("ray_rotation", box)
+    d = np.array([(0.5 * (b[0] + b[2]) - cx) / fx, (0.5 * (b[1] + b[3]) - cy) / fy, 1.0])
+    d /= np.linalg.norm(d)
+    axis = np.array([-d[1], d[0], 0.0])  # e_z x d
+    s = float(np.linalg.norm(axis))
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * K + (1.0 - float(d[2])) * (K @ K)
 
 
 # =============================================================================== orientation (10.6)-(10.7)
@@ -551,6 +719,46 @@ class PcaEncoder:
         self._check_fitted("decode")
         return (np.asarray(z, dtype=float) @ self.components + self.mean).reshape(
             np.asarray(z).shape[:-1] + self.image_shape)
+
+
+class MaskEncoder:
+    """Tier-T0 encoder (spec §5.4 "identity on the ground-truth robot mask, downsampled"): ``z`` =
+    the ``n x n`` crop of the robot mask (area-averaged to [0, 1] by :func:`crop_box`), flattened
+    (``latent_dim = n²``). Nothing is learnt (``fit`` only checks the crop shape), so the LT +
+    (10.6) + voting logic can be tested apart from any learning.
+
+    Args:
+        size: ``n``, the side of the mask crop it expects (32 by default: 1024 latents).
+    """
+
+    def __init__(self, size: int = 32):
+        self.size = _check_int("MaskEncoder", "size", size, 1)
+        self.latent_dim = self.size * self.size
+
+    def _check(self, where: str, image) -> np.ndarray:
+        x = np.asarray(image, dtype=float)
+        if x.ndim == 3 and x.shape[2] == 1:
+            x = x[..., 0]
+        if x.shape[-2:] != (self.size, self.size) or x.ndim not in (2, 3):
+            raise ConfigError(f"MaskEncoder.{where}: mask crop of shape {np.asarray(image).shape}; expected "
+                              f"({self.size}, {self.size}) (or a stack of them)")
+        return x
+
+    def fit(self, images) -> "MaskEncoder":
+        self._check("fit", np.asarray(images)[0] if np.asarray(images).ndim >= 3 else images)
+        return self
+
+    def encode(self, image) -> np.ndarray:
+        return self._check("encode", image).reshape(-1).copy()
+
+    def encode_batch(self, images) -> np.ndarray:
+        X = np.asarray(images, dtype=float)
+        if X.ndim == 4 and X.shape[3] == 1:
+            X = X[..., 0]
+        if X.ndim != 3:
+            raise ConfigError(f"MaskEncoder.encode_batch: shape {X.shape}; expected (N, {self.size}, {self.size})")
+        self._check("encode_batch", X[0])
+        return X.reshape(X.shape[0], -1).copy()
 
 
 def crop_box(image, box, size: int = 128, margin: float = 0.1) -> np.ndarray:
