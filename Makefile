@@ -28,7 +28,7 @@ system-deps-test:
 	bash tools/install_system_deps.sh --test
 
 demo: system-deps $(VENV)/.installed
-	$(BIN)/dnnism-drake run $(DEMO) --out $(OUT)
+	$(BIN)/dnnism-drake run $(DEMO) --out $(OUT) --overwrite
 
 test: system-deps-test $(VENV)/.installed-test
 	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --dist loadscope

@@ -95,6 +95,8 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field by its dotted path (repeatable; examples below)")
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    r.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in the results folder (it is emptied first)")
     c = sub.add_parser("config", help="print an experiment's default config as commented YAML")
     c.add_argument("name", help="experiment name (see `dnnism-drake list`)")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -425,8 +427,13 @@ def _cmd_list() -> int:
 
 def run_experiment(name: str, *, out: Path | None = None, duration: float | None = None,
                    config_file: Path | None = None, overrides: list[str] = (),
-                   progress: bool = True):
-    """Runs experiment ``name`` and writes its results folder; returns ``(metrics, results)``, the :class:`~dnnism_drake.experiments.Results` (its folder is ``results.dir``)."""
+                   progress: bool = True, overwrite: bool = False):
+    """Runs experiment ``name`` and writes its results folder; returns ``(metrics, results)``, the
+    :class:`~dnnism_drake.experiments.Results` (its folder is ``results.dir``).
+
+    The config is read and validated before the folder is touched. A folder that already holds a
+    run is refused unless ``overwrite`` (then emptied first; see
+    :func:`~dnnism_drake.experiments.results.prepare_results_dir`)."""
     from dnnism_drake.experiments import (Results, apply_overrides, find_experiment,
                                           load_config, validate_config)
 
@@ -438,7 +445,9 @@ def run_experiment(name: str, *, out: Path | None = None, duration: float | None
         overrides = [f"duration={duration!r}", *overrides]
     config = apply_overrides(config, list(overrides))
     validate_config(config)
-    results = Results(out if out is not None else Path("results") / name)
+    from dnnism_drake.experiments.results import prepare_results_dir
+
+    results = Results(prepare_results_dir(out if out is not None else Path("results") / name, overwrite=overwrite))
     results.save_config(config)
     t0 = time.perf_counter()
     metrics = exp.run(config, results, progress)
@@ -456,7 +465,7 @@ def _cmd_run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         metrics, results = run_experiment(args.name, out=args.out, duration=args.duration,
                                           config_file=args.config, overrides=args.overrides,
-                                          progress=not args.no_progress)
+                                          progress=not args.no_progress, overwrite=args.overwrite)
     for w in caught:   # re-emit anything that is not a numerical warning
         if not issubclass(w.category, RuntimeWarning):
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)

@@ -521,3 +521,54 @@ def test_format_summary_aligns_by_terminal_columns():
     visible = [ln.replace("\u0302", "") for ln in lines[2:4]]
     assert "\u0302" in lines[2] and unicodedata.combining("\u0302")
     assert visible[0].index("PASS") == visible[1].index("PASS") == lines[0].index("result")
+
+
+# ---------------------------------------------------------------- the results folder (issue 14)
+def test_a_folder_holding_a_run_is_refused_then_replaced_with_overwrite(tmp_path):
+    out = tmp_path / "out"
+    assert fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress").returncode == 0
+    (out / "stale.png").write_bytes(b"not a plot of this run")
+    first = (out / "metrics.json").read_text()
+    proc = fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"dnnism-drake: results folder {str(out)!r} already holds a run (its config.yaml / metrics.json); pass "
+        "--overwrite to replace it, or --out another folder"]
+    assert (out / "metrics.json").read_text() == first and (out / "stale.png").exists()   # untouched
+    proc = fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress", "--overwrite")
+    assert proc.returncode == 0, proc.stderr
+    assert not (out / "stale.png").exists() and (out / "metrics.json").is_file()          # emptied first
+
+
+def test_overwrite_never_empties_a_folder_that_holds_more_than_a_run(tmp_path):
+    out = tmp_path / "out"
+    assert fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress").returncode == 0
+    (out / "thesis").mkdir()
+    (out / "notes.tex").write_text("mine")
+    proc = fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress", "--overwrite")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"dnnism-drake: results folder {str(out)!r} holds more than a run (notes.tex, thesis); not emptying it: "
+        "remove them or use another --out"]
+    assert (out / "notes.tex").read_text() == "mine" and (out / "metrics.json").is_file()
+
+
+def test_an_output_folder_that_cannot_be_created_is_one_line(tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    bad = tmp_path / "a_file" / "out"
+    proc = fake_cli(tmp_path, "run", "fake", "--out", bad, "--no-progress")
+    assert proc.returncode == 2
+    (line,) = proc.stderr.strip().splitlines()
+    assert line.startswith(f"dnnism-drake: cannot create the results folder {str(bad)!r}: "), line
+    proc = fake_cli(tmp_path, "run", "fake", "--out", tmp_path / "a_file", "--no-progress")
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"dnnism-drake: results folder {str(tmp_path / 'a_file')!r} is a file; give --out a folder"
+
+
+def test_a_bad_override_leaves_the_previous_run_alone(tmp_path):
+    out = tmp_path / "out"
+    assert fake_cli(tmp_path, "run", "fake", "--out", out, "--no-progress").returncode == 0
+    before = sorted(p.name for p in out.iterdir())
+    proc = fake_cli(tmp_path, "run", "fake", "--out", out, "--overwrite", "--set", "no_such_field=1")
+    assert proc.returncode == 2 and "no_such_field" in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == before                                 # validated first

@@ -28,12 +28,63 @@ def _jsonable(obj):
     return obj
 
 
+#: The files that mark a folder as holding a run.
+RUN_MARKERS = ("config.yaml", "metrics.json")
+#: What a run may write: a folder whose entries all have these suffixes is a results folder.
+RUN_SUFFIXES = (".yaml", ".json", ".npz", ".png", ".html", ".csv", ".parquet", ".txt", ".gif", ".mp4")
+
+
+def holds_run(out_dir: str | Path) -> bool:
+    """True if ``out_dir`` is a folder with a run's ``config.yaml`` or ``metrics.json``."""
+    d = Path(out_dir)
+    return d.is_dir() and any((d / m).is_file() for m in RUN_MARKERS)
+
+
+def prepare_results_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path:
+    """Makes ``out_dir`` ready for a new run; nothing a user ran is lost without asking.
+
+    * Missing: created (with its parents). It cannot be created (a file in the way, no
+      permission): a :class:`~dnnism_drake.errors.ConfigError` naming it and the reason.
+    * Holding a run (``config.yaml`` or ``metrics.json``): refused, unless ``overwrite``; then it
+      is emptied first, so that two runs' files are never mixed. A folder that also holds
+      anything a run does not write (sub-folders, other file types) is never emptied.
+    * Existing without a run (e.g. an empty folder): used as it is.
+    """
+    from dnnism_drake.errors import ConfigError
+
+    d = Path(out_dir)
+    if d.exists() and not d.is_dir():
+        raise ConfigError(f"results folder {str(d)!r} is a file; give --out a folder")
+    if holds_run(d):
+        if not overwrite:
+            raise ConfigError(f"results folder {str(d)!r} already holds a run (its config.yaml / metrics.json); "
+                              "pass --overwrite to replace it, or --out another folder")
+        foreign = sorted(p.name for p in d.iterdir() if not (p.is_file() and p.suffix in RUN_SUFFIXES))
+        if foreign:
+            raise ConfigError(f"results folder {str(d)!r} holds more than a run ({', '.join(foreign[:3])}"
+                              f"{', ...' if len(foreign) > 3 else ''}); not emptying it: remove them or use another "
+                              "--out")
+        for p in d.iterdir():
+            p.unlink()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"cannot create the results folder {str(d)!r}: {e.strerror or e}") from None
+    return d
+
+
 class Results:
-    """Writes the files of one run into ``out_dir`` (created if missing)."""
+    """Writes the files of one run into ``out_dir`` (created if missing; see
+    :func:`prepare_results_dir` for the checks a new run makes first)."""
 
     def __init__(self, out_dir: str | Path):
+        from dnnism_drake.errors import ConfigError
+
         self.dir = Path(out_dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"cannot create the results folder {str(self.dir)!r}: {e.strerror or e}") from None
         self.figures: list[Path] = []
 
     def path(self, name: str) -> Path:
