@@ -211,11 +211,13 @@ def _true_boxes(frames, robot_labels) -> list:
     return [bbox_from_mask(np.isin(f.label, robot_labels)) for f in frames]
 
 
-def _calibrate_all(cal, cases: list, progress_bar=None, robot_labels=None) -> list:
+def _calibrate_all(cal, cases: list, progress_bar=None, true_boxes=None) -> list:
+    """Calibrates every case; ``true_boxes`` (one list of label-image boxes per case) gives the
+    detector's IoU."""
     from dnnism_drake.vision.calibration_data import box_iou
 
     rows = []
-    for frames, T_true in cases:
+    for k, (frames, T_true) in enumerate(cases):
         try:
             r = cal.calibrate(frames)
         except ConfigError as e:  # e.g. the detector found no robot: a failed pose, not a crash
@@ -225,8 +227,8 @@ def _calibrate_all(cal, cases: list, progress_bar=None, robot_labels=None) -> li
             continue
         e0, e1 = cm.pose_error(r.T_first_guess, T_true), cm.pose_error(r.T_bc, T_true)
         ious = []
-        if robot_labels is not None:
-            for est, tb in zip(r.frames, _true_boxes(frames, robot_labels)):
+        if true_boxes is not None:
+            for est, tb in zip(r.frames, true_boxes[k]):
                 ious.append(0.0 if (est is None or tb is None) else box_iou(est.box, tb))
         rows.append(dict(box_iou=ious, first_guess_err_cm=e0.translation_cm, first_guess_err_deg=e0.rotation_deg,
                          icp_err_cm=e1.translation_cm, icp_err_deg=e1.rotation_deg,
@@ -372,11 +374,13 @@ def run(config: CalibrateCameraConfig, results, progress: bool = True) -> dict:
     bar = tqdm(total=n_cal, desc="calibrate-camera: calibrations", unit="pose", file=sys.stderr,
                disable=not progress, mininterval=0.5)
     lab = scene.robot_labels
+    boxes = [_true_boxes(frames, lab) for frames, _ in base_cases]     # once, not per tier
+    extra_boxes = {case: [_true_boxes(frames, lab) for frames, _ in cases] for case, cases in extra.items()}
     main_tiers = config.tiers + (["T2_rebuilt"] if "T2_rebuilt" in cals else [])
     bar.total += len(poses) * (len(main_tiers) - len(config.tiers))
-    per_tier = {tier: _calibrate_all(cals[tier], base_cases, bar, lab) for tier in main_tiers}
-    robust = {case: {tier: _calibrate_all(cals[tier], extra[case], bar, lab) for tier in config.robustness_tiers}
-              for case in config.robustness}
+    per_tier = {tier: _calibrate_all(cals[tier], base_cases, bar, boxes) for tier in main_tiers}
+    robust = {case: {tier: _calibrate_all(cals[tier], extra[case], bar, extra_boxes[case])
+                     for tier in config.robustness_tiers} for case in config.robustness}
     bar.close()
 
     metrics = {tier: tier_metrics(rows, config) for tier, rows in per_tier.items()}

@@ -447,6 +447,9 @@ MUTATIONS = [
     Mutation("calib_lt_z_offset_not_rescaled", "offsets not rescaled by z_j / z", "dnnism_drake/vision/calibration_math.py",
              "        return np.zeros(2) if self._oz is None else np.mean(self._oz[sel], axis=0) / z",
              "        return np.zeros(2) if self._oz is None else np.mean(self.offsets[sel], axis=0)"),
+    Mutation("true_intervals_end_inclusive", "interval end = its last true sample, not the first after it", "dnnism_drake/analysis/metrics.py",
+             "    return [(float(t[i]), float(t[j]) if j < t.size else math.nan) for i, j in zip(starts, stops)]",
+             "    return [(float(t[i]), float(t[j - 1]) if j < t.size else math.nan) for i, j in zip(starts, stops)]"),
     Mutation("calib_lt_z_depth_offset_sign", "the depth key subtracts the cell's offset", "dnnism_drake/vision/calibration_math.py",
              "        z = d + float(np.mean(self.depths[sel] - self.box_depths[sel, k]))",
              "        z = d - float(np.mean(self.depths[sel] - self.box_depths[sel, k]))"),
@@ -594,7 +597,7 @@ MUTATIONS = [
              '        f = self.focal_px_at_640'),
 ]
 
-DEFAULT_TESTS = ["tests/control", "tests/networks", "tests/observers", "tests/faults", "tests/rl",
+DEFAULT_TESTS = ["tests/analysis/test_metrics.py", "tests/control", "tests/networks", "tests/observers", "tests/faults", "tests/rl",
                  "tests/loops/test_fault_diagnosis.py", "tests/hri/test_handover_math.py", "tests/hri/test_handover.py", "tests/hri/test_ergonomics.py", "tests/hri/test_script.py",
                  "tests/vision/test_perception_math.py", "tests/vision/test_perception.py",
                  "tests/vision/test_calibration_math.py", "tests/vision/test_calibration_data.py",

@@ -132,6 +132,19 @@ def first_time(t, condition, *, hold: float = 0.0, t_min: float = -math.inf) -> 
     return math.nan
 
 
+def true_intervals(t, condition) -> list[tuple[float, float]]:
+    """The maximal runs of consecutive samples where ``condition`` holds, as ``[t_start, t_end)``:
+    ``t_start`` = the run's first sample, ``t_end`` = the first sample after it (NaN if the run
+    lasts to the end of the log)."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    c = np.asarray(condition, dtype=bool).reshape(-1)
+    if c.size != t.size:
+        raise ValueError(f"true_intervals: condition has {c.size} entries; t has {t.size}")
+    edges = np.diff(np.concatenate(([0], c.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(t[i]), float(t[j]) if j < t.size else math.nan) for i, j in zip(starts, stops)]
+
+
 def settling_time(t, y, target, tol: float) -> float:
     """The first time after which ||y(t) − target|| <= tol for every later sample (NaN if the
     last sample is outside the band)."""

@@ -32,6 +32,7 @@ from typing import Optional
 
 import numpy as np
 
+from dnnism_drake.analysis.metrics import true_intervals
 from dnnism_drake.control.avoidance_math import PotentialFieldConfig
 from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_avoidance_config
 from dnnism_drake.errors import ConfigError, SimulationError, as_vector, check_positive
@@ -448,21 +449,6 @@ def _pose_error_used(run: "AvoidanceRun"):
     return [e.translation_cm, e.rotation_deg]
 
 
-def _intervals(t, flag) -> list[tuple[float, float]]:
-    f = np.asarray(flag) > 0.5
-    out, i = [], 0
-    while i < f.size:
-        if f[i]:
-            j = i
-            while j < f.size and f[j]:
-                j += 1
-            out.append((float(t[i]), float(t[j]) if j < f.size else math.nan))
-            i = j
-        else:
-            i += 1
-    return out
-
-
 def avoidance_metrics(run: AvoidanceRun, config: CollisionAvoidanceConfig, *, recovery_time: float = 3.0,
                       ee_tolerance: float = 0.01) -> dict:
     """The metrics of issue 12 (spec-ch10 §3.2 E2, §4).
@@ -483,7 +469,7 @@ def avoidance_metrics(run: AvoidanceRun, config: CollisionAvoidanceConfig, *, re
     valid = run.valid > 0.5
     want = valid & (run.Lambda < lam0)
     mism = int(np.sum((run.flag > 0.5) != want))
-    intr = _intervals(run.t_log, run.flag)
+    intr = true_intervals(run.t_log, np.asarray(run.flag) > 0.5)
     errs = []
     for i, (a, b) in enumerate(intr):
         if not math.isfinite(b):

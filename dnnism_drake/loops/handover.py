@@ -36,6 +36,7 @@ from typing import Optional
 
 import numpy as np
 
+from dnnism_drake.analysis.metrics import true_intervals
 from dnnism_drake.control.dnn_ism_math import DnnIsmConfig, panda_handover_config
 from dnnism_drake.errors import ConfigError, SimulationError, as_vector, check_positive
 from dnnism_drake.hri import handover_math as hm
@@ -481,19 +482,7 @@ def _event_mask(t, events, window: float) -> np.ndarray:
 
 def sigma_spikes(t, sigma_norm, eps: float) -> list[tuple[float, float]]:
     """Maximal intervals [start, end) with ||sigma|| > eps (end = NaN if never back below)."""
-    above = np.asarray(sigma_norm) > eps
-    out = []
-    i, n = 0, above.size
-    while i < n:
-        if above[i]:
-            j = i
-            while j < n and above[j]:
-                j += 1
-            out.append((float(t[i]), float(t[j]) if j < n else math.nan))
-            i = j
-        else:
-            i += 1
-    return out
+    return true_intervals(t, np.asarray(sigma_norm) > eps)
 
 
 def handover_metrics(run: HandoverRun, config: HandoverLoopConfig, *, event_window: float = 3.0,

@@ -88,3 +88,16 @@ def test_reported_in_window_is_none_outside_the_run_and_for_nan():
         M.max_abs_in_window(t, y, 8.0, 10.0)
     assert M.reported_in_window(lambda *a: math.nan, t, y, 0.0, 1.0, t_end=10.0) is None
     np.testing.assert_allclose(M.row_norms(np.array([[3.0, 4.0], [0.0, 0.0]])), [5.0, 0.0])
+
+
+def test_true_intervals_are_the_maximal_runs():
+    from dnnism_drake.analysis.metrics import true_intervals
+
+    t = np.arange(8.0) * 0.5
+    got = true_intervals(t, [0, 1, 1, 0, 1, 0, 0, 1])
+    assert got[:2] == [(0.5, 1.5), (2.0, 2.5)] and got[2][0] == 3.5 and math.isnan(got[2][1])
+    got = true_intervals(t, [1] * 8)
+    assert len(got) == 1 and got[0][0] == 0.0 and math.isnan(got[0][1])
+    assert true_intervals(t, [0] * 8) == []
+    with pytest.raises(ValueError, match="true_intervals"):
+        true_intervals(t, [1, 0])
