@@ -18,7 +18,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(PIP) -e '.[test,vision,rl]'
+	$(PIP) -e '.[test,vision,rl,sweep]'
 	touch $@ $(VENV)/.installed
 
 system-deps:

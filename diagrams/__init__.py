@@ -31,4 +31,8 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
     "train-calibration-networks": ("dnnism_drake.diagrams.train_calibration_networks:EXPERIMENT", "§10.2.1-§10.2.2 / spec-ch10 §5.4 T2: trains the YOLO-style robot detector and the CDA encoder (torch CPU) on Drake renders, builds the T2 lookup tables; short by default (full sizes by --set)"),
     "panda-learning-study": ("dnnism_drake.diagrams.panda_learning_study:EXPERIMENT", "beyond the thesis: DNN-ISM model error against the truth vs the length of phase 1 (Panda)"),
     "panda-station": ("dnnism_drake.diagrams.panda_station:EXPERIMENT", "App. C / Ch. 10 §10.4: Panda held at q_ready by Drake's IDC, RGB-D frame with a human in view, Meshcat replay, FK vs DH check"),
+    "panda-tracking": ("dnnism_drake.diagrams.panda_tracking:EXPERIMENT", "one Panda tracking run (the §5.5.2 q*(t), h(t)) under an unknown payload: DNN-ISM, model-based ISM (S0) fed the nominal model, or computed torque; the cell of panda-robustness"),
+    "panda-robustness": ("dnnism_drake.diagrams.panda_robustness:EXPERIMENT", "beyond the thesis: robustness maps (sweep) of the Panda DNN-ISM, the model-based ISM and computed torque over unknown payload x disturbance scale, 5 weight seeds"),
+    "duffing-robustness": ("dnnism_drake.diagrams.duffing_robustness:EXPERIMENT", "beyond the thesis: robustness maps (sweep) of the Duffing DNN-ISM (§5.5.1) over damping eta x disturbance amplitude x initial state"),
+    "panda-soak": ("dnnism_drake.diagrams.panda_soak:EXPERIMENT", "beyond the thesis: one simulated hour of the Panda DNN-ISM at 1 kHz: weights in their balls, bounded sigma, flat memory, constant wall time per minute"),
 }

@@ -346,4 +346,5 @@ EXPERIMENT = Experiment(
     summary="§5.5.1 / Fig. 5.3: two-phase DNN-ISM on the Duffing oscillator, set-point jump at 20 s, 40 s at 1e-4 s",
     config_type=DuffingDnnIsmConfig,
     run=run,
+    seed_field="controller.seed",
 )

@@ -287,4 +287,5 @@ EXPERIMENT = Experiment(
     config_type=DuffingMpcIsmConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

@@ -99,8 +99,8 @@ class DuffingSmcConfig:
         where = "DuffingSmcConfig"
         if len(self.rhos) == 0:
             raise ConfigError(f"{where}.rhos={self.rhos!r} must list at least one gain")
-        for r in self.rhos:
-            check_positive(where, "rhos[i]", r)
+        for i, r in enumerate(self.rhos):
+            check_positive(where, f"rhos[{i}]", r)
         as_vector(where, "x_ref", self.x_ref, size=2)
         as_vector(where, "C", self.C, size=2)
         for name in ("h_amplitude", "h_frequency", "h_phase"):

@@ -420,4 +420,5 @@ EXPERIMENT = Experiment(
     config_type=PandaDnnIsmConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

@@ -209,4 +209,5 @@ EXPERIMENT = Experiment(
     summary="§5.6 / Figs. 5.8-5.9: real-robot emulation, 800 Hz ZOH, filtered u_r, effort limits, 60 s",
     config_type=PandaHardwareEmulationConfig,
     run=run,
+    seed_field="controller.seed",
 )

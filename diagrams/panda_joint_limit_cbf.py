@@ -479,4 +479,5 @@ EXPERIMENT = Experiment(
     config_type=PandaJointLimitCbfConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

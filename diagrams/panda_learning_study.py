@@ -241,4 +241,5 @@ EXPERIMENT = Experiment(
     config_type=PandaLearningStudyConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

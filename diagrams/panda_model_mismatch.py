@@ -285,4 +285,5 @@ EXPERIMENT = Experiment(
              "model, DNN-ISM, on a mismatched Panda"),
     config_type=PandaModelMismatchConfig,
     run=run,
+    seed_field="controller.seed",
 )

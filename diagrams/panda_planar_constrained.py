@@ -478,4 +478,5 @@ EXPERIMENT = Experiment(
     config_type=PandaPlanarConstrainedConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

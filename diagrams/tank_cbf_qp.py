@@ -428,4 +428,5 @@ EXPERIMENT = Experiment(
     config_type=TankCbfQpConfig,
     run=run,
     summarize=summarize,
+    seed_field="controller.seed",
 )

@@ -1,4 +1,4 @@
-"""The ``dnnism-drake`` command line: list, run, show experiments and print their configs.
+"""The ``dnnism-drake`` command line: list, run, sweep, show experiments and print their configs.
 
 Bad input (an unknown experiment or field, a wrong type, a negative step, a missing
 folder) prints one line on stderr and exits with status 2, without a traceback.
@@ -34,6 +34,7 @@ examples:
   dnnism-drake run duffing-smc --out results/smc
   dnnism-drake run duffing-dnn-ism --duration 10 --set controller.gain.rho1=0.2
   dnnism-drake run duffing-smc --set rhos=[0.5] --set plant.x0=[0.5,0.0]
+  dnnism-drake sweep duffing-dnn-ism --grid plant.eta_d=0.5,1,2 --seeds 3 --duration 20
   dnnism-drake show results/smc
 """
 
@@ -46,6 +47,18 @@ examples:
   dnnism-drake run duffing-dnn-ism --duration 10 --set controller.gain.rho1=0.2
   dnnism-drake run duffing-smc --set rhos=[0.5] --set plant.x0=[0.5,0.0] --out results/smc05
   dnnism-drake run panda-dnn-ism --duration 3 --no-progress
+"""
+
+
+SWEEP_EPILOG = """\
+Each cell of the grid x seeds is one run with its own folder (OUT/cells/NNNN-KEY); the table
+OUT/results.csv has one row per cell (the grid values, the seed, the status and every scalar
+metric). Re-running the same command resumes: finished cells are not recomputed.
+
+examples:
+  dnnism-drake sweep duffing-dnn-ism --grid plant.eta_d=0.5,1,2 --seeds 3 --duration 20
+  dnnism-drake sweep panda-tracking --grid panda.payload_mass=0,1,2,3 --seeds 5 --workers 2
+  dnnism-drake sweep panda-tracking --grid panda.payload_mass=0,1,2,3 --backend ray --address ray://head:10001
 """
 
 
@@ -97,6 +110,29 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     r.add_argument("--overwrite", action="store_true",
                    help="replace the run already in the results folder (it is emptied first)")
+    w = sub.add_parser("sweep", help="run an experiment over a grid of config values x seeds (local or Ray)",
+                       epilog=SWEEP_EPILOG, formatter_class=raw)
+    w.add_argument("name", help="experiment name (see `dnnism-drake list`) or module:ATTRIBUTE")
+    w.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a config field and its values (repeatable; the grid is their product)")
+    w.add_argument("--seeds", type=int, default=0, metavar="N",
+                   help="run every grid point with the seeds 0 .. N-1 (the experiment's seed field)")
+    w.add_argument("--seed-key", default=None, metavar="KEY",
+                   help="the config field the seed goes to (default: the experiment's seed field)")
+    w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="a fixed override of every cell (repeatable)")
+    w.add_argument("--duration", type=float, default=None, help="simulated seconds of every cell")
+    w.add_argument("--config", type=Path, default=None, help="YAML file every cell starts from")
+    w.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks")
+    w.add_argument("--address", default=None, help="an existing Ray cluster (ray://HEAD:10001); needs --backend ray")
+    w.add_argument("--workers", type=int, default=None, help="parallel cells (default: the CPU count)")
+    w.add_argument("--out", type=Path, default=None, help="sweep folder (default results/sweep-NAME)")
+    w.add_argument("--retry-failed", action="store_true", help="re-run the cells that failed or diverged")
+    w.add_argument("--overwrite", action="store_true", help="empty the sweep folder first (recompute every cell)")
+    w.add_argument("--cell-files", choices=["all", "metrics"], default="all",
+                   help="keep each cell's whole folder (all) or only its config and metrics")
+    w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     c = sub.add_parser("config", help="print an experiment's default config as commented YAML")
     c.add_argument("name", help="experiment name (see `dnnism-drake list`)")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -428,33 +464,12 @@ def _cmd_list() -> int:
 def run_experiment(name: str, *, out: Path | None = None, duration: float | None = None,
                    config_file: Path | None = None, overrides: list[str] = (),
                    progress: bool = True, overwrite: bool = False):
-    """Runs experiment ``name`` and writes its results folder; returns ``(metrics, results)``, the
-    :class:`~dnnism_drake.experiments.Results` (its folder is ``results.dir``).
+    """Runs experiment ``name`` and writes its results folder; returns ``(metrics, results)``
+    (see :func:`dnnism_drake.experiments.runner.run_experiment`, which this calls)."""
+    from dnnism_drake.experiments.runner import run_experiment as _run
 
-    The config is read and validated before the folder is touched. A folder that already holds a
-    run is refused unless ``overwrite`` (then emptied first; see
-    :func:`~dnnism_drake.experiments.results.prepare_results_dir`)."""
-    from dnnism_drake.experiments import (Results, apply_overrides, find_experiment,
-                                          load_config, validate_config)
-
-    exp = find_experiment(name)
-    config = exp.config_type()
-    if config_file is not None:
-        config = load_config(exp.config_type, filename=config_file)
-    if duration is not None:
-        overrides = [f"duration={duration!r}", *overrides]
-    config = apply_overrides(config, list(overrides))
-    validate_config(config)
-    from dnnism_drake.experiments.results import prepare_results_dir
-
-    results = Results(prepare_results_dir(out if out is not None else Path("results") / name, overwrite=overwrite))
-    results.save_config(config)
-    t0 = time.perf_counter()
-    metrics = exp.run(config, results, progress)
-    metrics = dict(metrics)
-    metrics.setdefault("wall_time_s", time.perf_counter() - t0)
-    results.save_metrics(metrics)
-    return metrics, results
+    return _run(name, out=out, duration=duration, config_file=config_file, overrides=overrides,
+                progress=progress, overwrite=overwrite)
 
 
 def _cmd_run(args) -> int:
@@ -490,6 +505,25 @@ def _cmd_run(args) -> int:
     print(table)
     print()
     print(format_outputs(results.dir))
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from dnnism_drake.experiments.sweep import run_sweep
+
+    result = run_sweep(args.name, args.grid, seeds=args.seeds, seed_key=args.seed_key, overrides=args.overrides,
+                       duration=args.duration, config_file=args.config, out=args.out, backend=args.backend,
+                       workers=args.workers, address=args.address, progress=not args.no_progress,
+                       retry_failed=args.retry_failed, overwrite=args.overwrite, cell_files=args.cell_files)
+    n, bad = len(result.rows), result.failed
+    print(f"{args.name}: {n} cells ({result.computed} run, {result.reused} reused), {len(bad)} failed or diverged, "
+          f"{result.wall_time_s:.0f} s wall time")
+    for r in bad[:10]:
+        print(f"  cell {r['cell']}: {r['status']}: {r['error']}")
+    if len(bad) > 10:
+        print(f"  ... {len(bad) - 10} more (the status column of the table)")
+    print(f"table:   {result.table}  (pandas.read_csv)")
+    print(f"cells:   {result.dir / 'cells'}/")
     return 0
 
 
@@ -532,6 +566,8 @@ def _main(argv: list[str] | None) -> int:
             return _cmd_list()
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "sweep":
+            return _cmd_sweep(args)
         if args.command == "config":
             return _cmd_config(args)
         if args.command == "show":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -77,8 +78,23 @@ def as_vector(where: str, name: str, data, *, size: int | None = None) -> np.nda
     return a
 
 
+#: Drake's default name of an unnamed system added to a builder: ``module.path.Class@0000564a5827d550``.
+_DRAKE_DEFAULT_NAME = re.compile(r"^(?:[A-Za-z_][\w]*\.)*(?P<cls>[A-Za-z_]\w*)@[0-9a-fA-F]{8,}$")
+
+
+def block_label(name: str) -> str:
+    """The name of a block for a message: Drake's default name of an unnamed system (its
+    module path, class and memory address, different at every run) becomes the class name;
+    any other name is kept (an empty one becomes ``"unnamed block"``)."""
+    m = _DRAKE_DEFAULT_NAME.match(name or "")
+    if m:
+        return m.group("cls")
+    return name or "unnamed block"
+
+
 def check_finite(block: str, time: float, **arrays) -> None:
-    """Raises SimulationError naming ``block`` and ``time`` if any array has NaN or inf."""
+    """Raises SimulationError naming ``block`` (see :func:`block_label`) and ``time`` if any
+    array has NaN or inf; the first such keyword names the signal."""
     for key, arr in arrays.items():
         if not np.all(np.isfinite(arr)):
-            raise SimulationError(f"{block}: non-finite {key} at t = {time:.6g} s")
+            raise SimulationError(f"{block_label(block)}: non-finite {key} at t = {time:.6g} s")

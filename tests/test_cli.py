@@ -452,6 +452,8 @@ import fake_experiments
 import dnnism_drake.experiments as E
 real = E.find_experiment
 E.find_experiment = lambda name: fake_experiments.EXPERIMENTS.get(name) or real(name)
+import dnnism_drake.experiments.runner as R   # run_experiment looks experiments up there
+R.find_experiment = E.find_experiment
 from dnnism_drake.cli import main
 raise SystemExit(main(sys.argv[2:]))
 '''

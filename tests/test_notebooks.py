@@ -698,12 +698,30 @@ def check_ch10_calibration(r: dict) -> None:
     assert all(v["met"] in ("yes", "–") for v in r["summary"].values()), r["summary"]
 
 
+def check_robustness(r: dict) -> None:
+    """The sweep notebook: a 2 x 2 (payload x disturbance scale) map of the DNN-ISM and of computed
+    torque through the sweep API, read back with pandas, resumed."""
+    assert r["n_cells"] == 8 and r["status"] == ["ok"], r
+    assert r["numeric_columns"]                                   # the CSV loads straight into pandas
+    dnn, ct = r["rms"]["dnn_ism"], r["rms"]["computed_torque"]
+    # the integral sliding mode keeps the nominal closed loop: the DNN-ISM's error is the nominal
+    # error dynamics' at every point, whatever the payload and the disturbance
+    for k, v in dnn.items():
+        assert v == pytest.approx(r["nominal_rms"], rel=0.03), (k, v, r["nominal_rms"])
+    # computed torque on the nominal model: worse everywhere, and worse with payload and disturbance
+    assert all(ct[k] > 1.5 * dnn[k] for k in dnn), (ct, dnn)
+    assert ct["3kg_x1"] > 1.5 * ct["0kg_x1"] and ct["0kg_x3"] > 1.5 * ct["0kg_x1"], ct
+    assert ct["3kg_x3"] == max(ct.values()), ct
+    assert r["resumed_computed"] == 0 and r["resumed_same_table"]
+
+
 CHECKS = {"ch5_dnn_ism": ("ch5", check_ch5_dnn_ism), "ch6_constraints": ("ch6", check_ch6_constraints),
           "ch7_observers": ("ch7", check_ch7_observers),
           "ch8_fault_diagnosis": ("ch8", check_ch8_fault_diagnosis),
           "ch9_handover": ("ch9", check_ch9_handover),
           "ch10_collision_avoidance": ("ch10", check_ch10_collision_avoidance),
-          "ch10_calibration": ("ch10c", check_ch10_calibration)}
+          "ch10_calibration": ("ch10c", check_ch10_calibration),
+          "robustness": ("rob", check_robustness)}
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

@@ -31,7 +31,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from dnnism_drake.control import cbf_math as cm
-from dnnism_drake.errors import ConfigError, check_positive
+from dnnism_drake.errors import ConfigError, check_finite, check_positive
 
 
 def clarabel_options(tol: float = 1e-10) -> SolverOptions:
@@ -200,10 +200,13 @@ class ClfCbfQp(_QpBlock):
         return u, max(float(zs[self.m]), 0.0), True
 
     def _solve(self, context, sol: _Solution):
-        x = self._x.Eval(context)
-        B = _unpack_B(self._B.Eval(context), self.n, self.m)
-        xb = x - self._sigma.Eval(context) if self._sigma is not None else None
-        A, b, V, th = cm.clf_cbf_rows(x, self._xr.Eval(context), self._f.Eval(context), B, self.config, xb)
+        x, xr, f, B_vec = self._x.Eval(context), self._xr.Eval(context), self._f.Eval(context), self._B.Eval(context)
+        sigma = self._sigma.Eval(context) if self._sigma is not None else None
+        check_finite(self.get_name(), context.get_time(), x=x, x_ref=xr, f_hat=f, B_hat=B_vec,
+                     **({"sigma": sigma} if sigma is not None else {}))
+        B = _unpack_B(B_vec, self.n, self.m)
+        xb = x - sigma if sigma is not None else None
+        A, b, V, th = cm.clf_cbf_rows(x, xr, f, B, self.config, xb)
         t0 = time.perf_counter()
         u, delta, ok = self.solve_rows(A, b)
         dt = time.perf_counter() - t0
@@ -350,12 +353,14 @@ class CbfSafetyFilter(_QpBlock):
     def _solve(self, context, sol: _Solution):
         x = np.asarray(self._x.Eval(context), dtype=float)
         u_nom = np.asarray(self._un.Eval(context), dtype=float)
+        check_finite(self.get_name(), context.get_time(), x=x, u_nom=u_nom)
         if self.model is None:
             f = np.asarray(self._f.Eval(context), dtype=float)
             B = _unpack_B(self._B.Eval(context), self.nf, self.m)
         else:
             f, B = self.model(x)
             f, B = np.asarray(f, float).reshape(self.nf), np.asarray(B, float).reshape(self.nf, self.m)
+        check_finite(self.get_name(), context.get_time(), f_hat=f, B_hat=B)
         G, g, h = cm.barrier_rows(self.barriers, x, f, B)
         t0 = time.perf_counter()
         u, ok = self.solve(u_nom, G, g)

@@ -780,7 +780,8 @@ class CbfFilterConfig:
             if lo.size != m or hi.size != m:
                 raise ConfigError(f"{where}: lower={self.lower!r}, upper={self.upper!r} must have {m} entries")
             if not np.all(lo < hi):
-                raise ConfigError(f"{where}: the box lower={self.lower!r} < upper={self.upper!r} is empty")
+                raise ConfigError(f"{where}: lower={self.lower!r} must be < upper={self.upper!r} in every entry "
+                                  "(else the input box is empty)")
         if self.fallback not in FALLBACKS:
             raise ConfigError(f"{where}: fallback={self.fallback!r} must be one of {FALLBACKS}")
         if self.solver not in SOLVER_PATHS:

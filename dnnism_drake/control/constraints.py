@@ -19,7 +19,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from dnnism_drake.control.constraints_math import ConstrainedNominalConfig, ConstrainedNominalLaw
-from dnnism_drake.errors import ConfigError
+from dnnism_drake.errors import ConfigError, check_finite
 
 
 class ConstrainedNominal(LeafSystem):
@@ -131,6 +131,7 @@ class ConstrainedNominal(LeafSystem):
         xdr = self._xdr.Eval(context) if self._xdr.HasValue(context) else self._zeros_n
         f = self._f.Eval(context)[self._nf - m:]
         B = self._B.Eval(context).reshape((m, m), order="F")
+        check_finite(self.get_name(), context.get_time(), x=x, x_ref=xr, xdot_ref=xdr, f_hat=f, B_hat=B)
         un, mode, g, x_s = self.law(context.get_time(), x, xr, xdr, f, B, previous_mode=float(s[S["mode"]][0]))
         out = discrete_state.get_mutable_value(self._g)
         out[S["u_n"]] = un

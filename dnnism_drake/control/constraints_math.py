@@ -84,7 +84,7 @@ class JointBoxConfig:
         bad = np.argwhere(~(lo < hi))
         if bad.size:
             j, i = (int(a) for a in bad[0])
-            raise ConfigError(f"{where}.lower[{j}][{i}]={lo[j, i]!r} >= {where}.upper[{j}][{i}]={hi[j, i]!r}: "
+            raise ConfigError(f"{where}.lower[{j}][{i}]={float(lo[j, i])!r} >= {where}.upper[{j}][{i}]={float(hi[j, i])!r}: "
                               f"the admissible box on [{t[j]}, ...) s is empty; need lower < upper")
 
     @property

@@ -75,8 +75,10 @@ class DiscontinuousGain(LeafSystem):
 
     def _calc_rho(self, context, output):
         un = self._un.Eval(context)
-        output.SetFromVector([self.law.value(context.get_discrete_state(self._state).get_value(),
-                                             math.sqrt(float(un @ un)))])
+        rho = self.law.value(context.get_discrete_state(self._state).get_value(), math.sqrt(float(un @ un)))
+        if not math.isfinite(rho):
+            check_finite(self.get_name(), context.get_time(), u_n=un, rho=np.array([rho]))
+        output.SetFromVector([rho])
 
     def _update(self, context, discrete_state):
         phase = self._phase.Eval(context)[0] if self._phase.HasValue(context) else 1.0
@@ -150,7 +152,10 @@ class PhaseSupervisor(LeafSystem):
             t0, init = t, 1.0
         s = self._sigma.Eval(context)
         c = self.config
-        phase, below, since, switched = supervisor_step(phase, below, since, t, t0, math.sqrt(float(s @ s)),
+        norm = math.sqrt(float(s @ s))
+        if not math.isfinite(norm):  # NaN would read as "not below varsigma" and hide the failure
+            check_finite(self.get_name(), t, sigma=s)
+        phase, below, since, switched = supervisor_step(phase, below, since, t, t0, norm,
                                                         varsigma=c.varsigma, t_arm=c.t_arm, t_dwell=c.t_dwell,
                                                         enabled=c.enabled)
         if switched:

@@ -20,7 +20,7 @@ from pydrake.systems.framework import LeafSystem
 from dnnism_drake.control.mpc_math import DnnMpcConfig, SparseMpcQp, selector_delta
 from dnnism_drake.control.nominal_math import (DuffingNominalConfig, DuffingNominalLaw,
                                                FeedbackLinearizingLaw, FeedbackLinearizingNominalConfig)
-from dnnism_drake.errors import ConfigError
+from dnnism_drake.errors import ConfigError, check_finite
 
 #: solver_status codes (the ``solver_status`` port)
 STATUS_NOT_SOLVED = 0.0
@@ -253,6 +253,9 @@ class DnnMpc(LeafSystem):
         f = self._f.Eval(context)
         B = self._B.Eval(context)
         sigma = self._s.Eval(context)
+        # the measured state and the reference must be finite; a non-finite model (f_hat, B_hat)
+        # is handled by the solver's failure path and u_aux = 0 (aux_law)
+        check_finite(self.get_name(), context.get_time(), x=x, x_ref=xr)
         step = int(old[self._i_step])
         if step % self.ratio == 0:
             warm_old = context.get_discrete_state(self._g_warm).value()

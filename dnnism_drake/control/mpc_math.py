@@ -156,8 +156,8 @@ class DnnMpcConfig:
             bad = np.flatnonzero(lo >= hi)
             if bad.size:
                 i = int(bad[0])
-                raise ConfigError(f"{where}: the {name} box is empty in entry {i}: {name}_lo[{i}]={lo[i]!r} >= "
-                                  f"{name}_hi[{i}]={hi[i]!r}; need {name}_lo < {name}_hi")
+                raise ConfigError(f"{where}: the {name} box is empty in entry {i}: {name}_lo[{i}]={float(lo[i])!r} >= "
+                                  f"{name}_hi[{i}]={float(hi[i])!r}; need {name}_lo < {name}_hi")
         if not (np.all(ulo < 0) and np.all(uhi > 0)):
             raise ConfigError(f"{where}: the input box u_lo={ulo.tolist()}, u_hi={uhi.tolist()} must contain 0 "
                               "strictly ((6.21): U compact and contains 0)")
@@ -259,8 +259,8 @@ def tighten_state_box(x_lo, x_hi, horizon: int, period: float, varsigma: float, 
     bad = np.flatnonzero(lo >= hi)
     if bad.size:
         i = int(bad[0])
-        raise ConfigError(f"{where}: the tightened state box is empty in entry {i} (margin {margin[i]!r}, "
-                          f"box [{x_lo[i]!r}, {x_hi[i]!r}]); reduce varsigma, the horizon or the period")
+        raise ConfigError(f"{where}: the tightened state box is empty in entry {i} (margin {float(margin[i])!r}, "
+                          f"box [{float(x_lo[i])!r}, {float(x_hi[i])!r}]); reduce varsigma, the horizon or the period")
     return lo, hi
 
 
@@ -302,7 +302,7 @@ def tighten_input_box(u_lo, u_hi, rho1: float, rho2: float, *,
     if bad.size:
         i = int(bad[0])
         raise ConfigError(f"{where}: the tightened input box is empty in entry {i}: rho1={rho1!r}, rho2={rho2!r} "
-                          f"leave nothing of [{lo[i]!r}, {hi[i]!r}]")
+                          f"leave nothing of [{float(lo[i])!r}, {float(hi[i])!r}]")
     return lo_t, hi_t
 
 

@@ -11,7 +11,7 @@ from dnnism_drake.control.nominal_math import (
     FeedbackLinearizingLaw,
     FeedbackLinearizingNominalConfig,
 )
-from dnnism_drake.errors import ConfigError
+from dnnism_drake.errors import ConfigError, check_finite
 
 
 class _NominalBase(LeafSystem):
@@ -31,6 +31,13 @@ class _NominalBase(LeafSystem):
         f2 = f[self.n_f - self.m:]
         B = self._B.Eval(context).reshape((self.m, self.m), order="F")
         return x - xr, xdr[self.p:], f2, B
+
+    def _check(self, context, u) -> None:
+        """SimulationError (block, time, the first non-finite input) when u_n is not finite."""
+        if not np.all(np.isfinite(u)):
+            xdr = self._xdr.Eval(context) if self._xdr.HasValue(context) else np.zeros(self.n)
+            check_finite(self.get_name(), context.get_time(), x=self._x.Eval(context), x_ref=self._xr.Eval(context),
+                         xdot_ref=xdr, f_hat=self._f.Eval(context), B_hat=self._B.Eval(context), u_n=u)
 
 
 class DuffingNominal(_NominalBase):
@@ -74,7 +81,9 @@ class DuffingNominal(_NominalBase):
 
     def _calc(self, context, output):
         e, xdr2, f2, B = self._inputs(context)
-        output.SetFromVector(self.law(e, xdr2, f2, B, self._out))
+        u = self.law(e, xdr2, f2, B, self._out)
+        self._check(context, u)
+        output.SetFromVector(u)
 
 
 class FeedbackLinearizingNominal(_NominalBase):
@@ -129,4 +138,6 @@ class FeedbackLinearizingNominal(_NominalBase):
 
     def _calc(self, context, output):
         e, xdr2, f2, B = self._inputs(context)
-        output.SetFromVector(self.law(e, xdr2, f2, np.asfortranarray(B), self._out))
+        u = self.law(e, xdr2, f2, np.asfortranarray(B), self._out)
+        self._check(context, u)
+        output.SetFromVector(u)

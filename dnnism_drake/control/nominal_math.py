@@ -194,6 +194,9 @@ class PseudoInverseSolver:
                 if rc >= self.lu_rcond_min:
                     inv.dot(r, out=out)
                     return out
+        if not np.all(np.isfinite(B)):   # NaN/inf weights or state: the step's own check names the block
+            out[:] = np.nan
+            return out
         self.used_svd = True
         self.svd_count += 1
         np.dot(np.linalg.pinv(np.asarray(B), rcond=self.rcond), r, out=out)

@@ -55,8 +55,11 @@ class DiscontinuousControl(LeafSystem):
 
     def _calc(self, context, output):
         rho = self._rho.Eval(context)[0]
-        output.SetFromVector(switching_law(self.config.law, self._sigma.Eval(context), rho,
-                                           eps_bl=self.config.eps_bl, sign=float(self.config.sign)))
+        sigma = self._sigma.Eval(context)
+        u = switching_law(self.config.law, sigma, rho, eps_bl=self.config.eps_bl, sign=float(self.config.sign))
+        if not np.all(np.isfinite(u)):
+            check_finite(self.get_name(), context.get_time(), sigma=sigma, rho=np.array([rho]), u_r=u)
+        output.SetFromVector(u)
 
 
 class AverageControlFilter(LeafSystem):

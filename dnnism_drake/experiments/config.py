@@ -59,13 +59,46 @@ def _field_type(config, dotted: str) -> str:
     return getattr(ftype, "__name__", None) if isinstance(ftype, type) else str(ftype)
 
 
+def _yaml_syntax_message(err) -> str:
+    """One line for a PyYAML syntax error: the problem and where (line/column, or byte position)."""
+    mark, problem = getattr(err, "problem_mark", None), getattr(err, "problem", None)
+    if problem and mark is not None:
+        return f"{problem} (line {mark.line + 1}, column {mark.column + 1})"
+    first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+    pos = getattr(err, "position", None)
+    return f"{first} (position {pos})" if pos is not None else first
+
+
+def _culprit(schema, raw, kwargs):
+    """The first top-level field of ``raw`` (a parsed YAML mapping) whose value alone does not
+    load, as ``(key, value, error)``; None when no single field is to blame."""
+    import yaml as pyyaml
+
+    if not isinstance(raw, dict):
+        return None
+    names = {f.name for f in dataclasses.fields(schema)}
+    for key, value in raw.items():
+        if key not in names:
+            continue
+        try:
+            _yaml().yaml_load_typed(data=pyyaml.safe_dump({key: value}), **kwargs)
+        except _YAML_ERRORS as err:
+            return key, value, err
+    return None
+
+
 def load_config(schema, *, filename: str | Path | None = None, data: str | None = None,
                 child_name: str | None = None, defaults=None):
     """Loads a config of type ``schema`` from a YAML file or string (typed, strict)."""
     yaml = _yaml()
     _check_schema(schema)
+    if filename is not None and Path(filename).is_dir():
+        raise ConfigError(f"config file {str(filename)!r} is a folder; give --config a YAML file")
     if filename is not None and not Path(filename).is_file():
         raise ConfigError(f"config file {str(filename)!r} does not exist")
+    import yaml as pyyaml  # pydrake.common.yaml parses with PyYAML and lets its syntax errors through
+
+    source = f"config file {str(filename)!r}" if filename is not None else "the config text"
     kwargs = dict(schema=schema, child_name=child_name)
     if defaults is not None:
         kwargs["defaults"] = defaults
@@ -74,7 +107,15 @@ def load_config(schema, *, filename: str | Path | None = None, data: str | None 
             cfg = yaml.yaml_load_typed(filename=str(filename), **kwargs)
         else:
             cfg = yaml.yaml_load_typed(data=data or "{}", **kwargs)
+    except pyyaml.YAMLError as err:
+        raise ConfigError(f"{source} is not valid YAML: {_yaml_syntax_message(err)}") from None
     except _YAML_ERRORS as err:
+        text = Path(filename).read_text() if filename is not None else (data or "{}")
+        found = _culprit(schema, pyyaml.safe_load(text), kwargs)
+        if found is not None:
+            key, value, cause = found
+            raise ConfigError(f"{schema.__name__}.{key}={value!r} in {source}: expected "
+                              f"{_field_type(schema(), key)} ({_clean_drake_message(cause)})") from None
         raise ConfigError(f"{schema.__name__}: {_clean_drake_message(err)}") from None
     validate_config(cfg)
     return cfg
@@ -119,7 +160,13 @@ def apply_overrides(config, overrides: list[str]):
         key = key.strip()
         if not key:
             raise ConfigError(f"override {item!r} has an empty key")
-        _resolve(config, key)
+        target = _resolve(config, key)
+        if dataclasses.is_dataclass(target) and not value.strip().startswith(("{", "!", "null", "~")):
+            names = _field_names(target)
+            more = ", ..." if len(names) > 2 else ""
+            raise ConfigError(f"bad value in --set {item}: {key} is a section ({type(target).__name__}); set one of "
+                              f"its fields ({', '.join(f'{key}.{n}=...' for n in names[:2])}{more}) or give a "
+                              f"mapping {{{', '.join(f'{n}: ...' for n in names[:2])}{more}}}")
         parts = key.split(".")
         text = ""
         for depth, part in enumerate(parts[:-1]):

@@ -32,6 +32,9 @@ class Experiment:
             ``{"figure": str, "value": number | None, "target": str, "pass": bool | None}``;
             build rows with :func:`summary_row`. (Named ``summarize`` because ``summary``
             is the one-line description above.)
+        seed_field: the dotted config field that ``dnnism-drake sweep --seeds N`` sets to
+            0 .. N-1 (e.g. ``"controller.seed"``, the initial weights); None when the experiment
+            has no random seed (then a sweep needs ``--seed-key`` to use ``--seeds``).
     """
 
     name: str
@@ -39,6 +42,7 @@ class Experiment:
     config_type: type
     run: Callable
     summarize: Callable[[dict], list[dict]] | None = None
+    seed_field: str | None = None
 
 
 def summary_row(figure: str, value, target: str = "", passed: bool | None = None, *,
@@ -95,14 +99,29 @@ def list_experiments() -> list[tuple[str, str]]:
 
 
 def find_experiment(name: str) -> Experiment:
-    """Imports and returns the experiment called ``name``; ConfigError if unknown."""
+    """Imports and returns the experiment called ``name``; ConfigError if unknown.
+
+    ``name`` is a registered name (``dnnism-drake list``) or, for an experiment of your own,
+    ``"package.module:ATTRIBUTE"`` naming an :class:`Experiment` (importable on ``sys.path``;
+    ``dnnism-drake run`` and ``sweep`` accept it too)."""
     reg = _registry()
-    if name not in reg:
-        raise ConfigError(f"unknown experiment {name!r}; known: {', '.join(reg)}")
-    target, _ = reg[name]
-    module_name, _, attr = target.partition(":")
-    module = importlib.import_module(module_name)
-    exp = getattr(module, attr or "EXPERIMENT", None)
-    if not isinstance(exp, Experiment) or exp.name != name:
-        raise RuntimeError(f"{target} is not the Experiment {name!r}")
-    return exp
+    if name in reg:
+        target, _ = reg[name]
+        module_name, _, attr = target.partition(":")
+        module = importlib.import_module(module_name)
+        exp = getattr(module, attr or "EXPERIMENT", None)
+        if not isinstance(exp, Experiment) or exp.name != name:
+            raise RuntimeError(f"{target} is not the Experiment {name!r}")
+        return exp
+    if ":" in name:
+        module_name, _, attr = name.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as err:
+            raise ConfigError(f"experiment {name!r}: cannot import {module_name!r} ({err})") from None
+        exp = getattr(module, attr, None)
+        if not isinstance(exp, Experiment):
+            raise ConfigError(f"experiment {name!r}: {module_name}.{attr} is not an Experiment "
+                              f"(got {type(exp).__name__})")
+        return exp
+    raise ConfigError(f"unknown experiment {name!r}; known: {', '.join(reg)} (or module:ATTRIBUTE)")

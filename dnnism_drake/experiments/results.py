@@ -32,6 +32,15 @@ def _jsonable(obj):
 RUN_MARKERS = ("config.yaml", "metrics.json")
 #: What a run may write: a folder whose entries all have these suffixes is a results folder.
 RUN_SUFFIXES = (".yaml", ".json", ".npz", ".png", ".html", ".csv", ".parquet", ".txt", ".gif", ".mp4")
+#: The one sub-folder a run may write: the sweeps of an experiment that calls
+#: :func:`~dnnism_drake.experiments.sweep.run_sweep` (e.g. ``panda-robustness``); each sweep in it
+#: holds a ``sweep.json``.
+RUN_SUBDIRS = ("sweeps",)
+
+
+def _is_run_subdir(p: Path) -> bool:
+    return (p.is_dir() and p.name in RUN_SUBDIRS
+            and all(q.is_dir() and (q / "sweep.json").is_file() for q in p.iterdir()))
 
 
 def holds_run(out_dir: str | Path) -> bool:
@@ -47,7 +56,8 @@ def prepare_results_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path
       permission): a :class:`~dnnism_drake.errors.ConfigError` naming it and the reason.
     * Holding a run (``config.yaml`` or ``metrics.json``): refused, unless ``overwrite``; then it
       is emptied first, so that two runs' files are never mixed. A folder that also holds
-      anything a run does not write (sub-folders, other file types) is never emptied.
+      anything a run does not write (other file types, sub-folders other than a run's
+      ``sweeps/``) is never emptied.
     * Existing without a run (e.g. an empty folder): used as it is.
     """
     from dnnism_drake.errors import ConfigError
@@ -59,13 +69,19 @@ def prepare_results_dir(out_dir: str | Path, *, overwrite: bool = False) -> Path
         if not overwrite:
             raise ConfigError(f"results folder {str(d)!r} already holds a run (its config.yaml / metrics.json); "
                               "pass --overwrite to replace it, or --out another folder")
-        foreign = sorted(p.name for p in d.iterdir() if not (p.is_file() and p.suffix in RUN_SUFFIXES))
+        foreign = sorted(p.name for p in d.iterdir()
+                         if not ((p.is_file() and p.suffix in RUN_SUFFIXES) or _is_run_subdir(p)))
         if foreign:
             raise ConfigError(f"results folder {str(d)!r} holds more than a run ({', '.join(foreign[:3])}"
                               f"{', ...' if len(foreign) > 3 else ''}); not emptying it: remove them or use another "
                               "--out")
         for p in d.iterdir():
-            p.unlink()
+            if p.is_dir():
+                import shutil
+
+                shutil.rmtree(p)
+            else:
+                p.unlink()
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -123,4 +139,13 @@ def load_metrics(run_dir: str | Path) -> dict:
         from dnnism_drake.errors import ConfigError
 
         raise ConfigError(f"{str(run_dir)!r} is not a run folder: no metrics.json inside")
-    return json.loads(p.read_text())
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        from dnnism_drake.errors import ConfigError
+
+        raise ConfigError(f"{str(p)!r} is not valid JSON: {e.msg} (line {e.lineno}, column {e.colno})") from None
+    except UnicodeDecodeError:
+        from dnnism_drake.errors import ConfigError
+
+        raise ConfigError(f"{str(p)!r} is not valid JSON: not UTF-8 text") from None

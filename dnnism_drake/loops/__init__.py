@@ -28,6 +28,9 @@ The experiment kit of the library (what every Chapter 5 experiment is built from
   :class:`CollisionAvoidanceConfig`, :func:`build_collision_avoidance_loop` ->
   :class:`AvoidanceLoop`, :func:`simulate_collision_avoidance` -> :class:`AvoidanceRun`,
   :func:`avoidance_metrics`, :func:`plot_avoidance` (Fig. 10.10);
+* long runs (:mod:`.long_run`): :func:`simulate_in_chunks` -> :class:`LongRun` of
+  :class:`ChunkStats` (each chunk's logs reduced to statistics and cleared, so that an hour
+  of simulation runs in constant memory; ``panda-soak``);
 * replay (:mod:`.replay`): :func:`add_loop_replay`, :func:`save_loop_replay`,
   :func:`replay_frame_period`.
 
@@ -72,7 +75,11 @@ from dnnism_drake.loops.collision_avoidance import (AvoidanceLoop, AvoidanceRun,
                                                     build_collision_avoidance_loop, plot_avoidance,
                                                     simulate_collision_avoidance)
 
+from dnnism_drake.loops.long_run import (ChunkStats, LongRun, chunk_statistics, clear_logs, rss_mb,  # noqa: E402
+                                         simulate_in_chunks)
+
 __all__ = [
+    "ChunkStats", "LongRun", "chunk_statistics", "clear_logs", "rss_mb", "simulate_in_chunks",
     "AvoidanceLoop", "AvoidanceRun", "CollisionAvoidanceConfig", "avoidance_metrics", "build_collision_avoidance_loop",
     "plot_avoidance", "simulate_collision_avoidance",
     "HandoverLoop", "HandoverLoopConfig", "HandoverRun", "build_handover_loop", "handover_metrics", "plot_handover",

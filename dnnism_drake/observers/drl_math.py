@@ -40,6 +40,7 @@ activation is [UNSURE: not stated] → ReLU, the TD3 default). The spec's actor 
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from pathlib import Path
 
@@ -223,6 +224,16 @@ def load_actor(path) -> ActorWeights:
             unknown key that is not a string.
     """
     where = f"load_actor({str(path)!r})"
+    if isinstance(path, (str, os.PathLike)):
+        p = Path(path)
+        if p.is_dir():
+            raise ConfigError(f"{where}: the path is a folder; expected an actor .npz file")
+        if p.is_file():
+            with open(p, "rb") as fh:
+                head = fh.read(4)
+            if head != b"PK\x03\x04":   # every .npz is a zip archive; np.load would try to unpickle anything else
+                raise ConfigError(f"{where}: not a .npz archive (the file does not start with the zip signature); "
+                                  "expected an actor written by numpy.savez")
     try:
         data = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as e:

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import BasicVector, ContinuousStateIndex, LeafSystem
 
-from dnnism_drake.errors import ConfigError, as_vector, check_positive
+from dnnism_drake.errors import ConfigError, SimulationError, as_vector, block_label, check_finite, check_positive
 
 
 @dataclasses.dataclass
@@ -109,7 +109,8 @@ class DoubleTankPlant(LeafSystem):
     Notes:
         √max(x, 0) keeps the model defined for negative levels (spec-ch6 §8.5). The initial
         levels [0.375, 0.375] are [NOT REPORTED]; change them per context with
-        :meth:`set_state`.
+        :meth:`set_state`. A NaN/inf in ``u``, ``h`` or x during a simulation raises
+        SimulationError naming the plant, the signal and the time.
     """
 
     def __init__(self, config: DoubleTankConfig | None = None):
@@ -141,3 +142,8 @@ class DoubleTankPlant(LeafSystem):
             h = self._h.Eval(context)
             d[0] += h[0]
             d[1] += h[1]
+        if not math.isfinite(d[0] + d[1]):  # one scalar test; an error-controlled integrator would spin on NaN
+            hv = self._h.Eval(context) if self._h.HasValue(context) else np.zeros(2)
+            check_finite(self.get_name() or "DoubleTankPlant", context.get_time(), u=u, h=hv, x=x)
+            raise SimulationError(f"{block_label(self.get_name() or 'DoubleTankPlant')}: non-finite xdot at "
+                                  f"t = {context.get_time():.6g} s")

@@ -21,7 +21,7 @@ import numpy as np
 
 from pydrake.systems.framework import BasicVector, ContinuousStateIndex, LeafSystem
 
-from dnnism_drake.errors import ConfigError, as_vector
+from dnnism_drake.errors import ConfigError, SimulationError, as_vector, block_label, check_finite
 
 
 @dataclasses.dataclass
@@ -87,7 +87,9 @@ class DuffingPlant(LeafSystem):
 
     Notes:
         η_d = 1 by default [UNSURE]; x(0) = [0, 0] by default [NOT REPORTED]. The initial
-        state can be changed per context with :meth:`set_state`.
+        state can be changed per context with :meth:`set_state`. A NaN/inf in ``u``, ``h`` or
+        x during a simulation raises SimulationError naming the plant, the signal and the time
+        (an error-controlled integrator would otherwise shrink its step forever).
     """
 
     def __init__(self, config: DuffingConfig | None = None):
@@ -106,12 +108,21 @@ class DuffingPlant(LeafSystem):
         x = as_vector("DuffingPlant.set_state", "x", x, size=2)
         context.SetContinuousState(x)
 
+    def _raise_non_finite(self, context, x) -> None:
+        """SimulationError naming the plant, the time and the first non-finite signal."""
+        h = self._h.Eval(context) if self._h.HasValue(context) else np.zeros(1)
+        check_finite(self.get_name() or "DuffingPlant", context.get_time(), u=self._u.Eval(context), h=h, x=x)
+        raise SimulationError(f"{block_label(self.get_name() or 'DuffingPlant')}: non-finite xdot at "
+                              f"t = {context.get_time():.6g} s")
+
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = context.get_continuous_state_vector().get_value()
         x1 = x[0]
         a = x1 * (1.0 - x1 * x1) - self._eta * x[1] + self._u.Eval(context)[0]
         if self._h.HasValue(context):
             a += self._h.Eval(context)[0]
+        if not math.isfinite(a + x[1]):  # one scalar test; an error-controlled integrator would spin on NaN
+            self._raise_non_finite(context, x)
         d = derivatives.get_mutable_vector().get_mutable_value()
         d[0] = x[1]
         d[1] = a

@@ -91,7 +91,7 @@ def test_unknown_field_names_it_and_lists_the_allowed_ones():
     ("x0=[a, b]", "expected list[float]"),
     ("net.width=1.5", "expected int"),
     ("flag=maybe", "expected bool"),
-    ("net=3", "expected Inner"),
+    ("net=3", "net is a section (Inner); set one of its fields"),
 ])
 def test_wrong_type_is_one_clear_line(item, expected):
     with pytest.raises(ConfigError) as err:
