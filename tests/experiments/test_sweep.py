@@ -251,3 +251,16 @@ def test_workers_end_when_the_sweep_process_is_killed(toy, tmp_path):
     else:
         os.kill(worker, signal.SIGKILL)
         raise AssertionError("the worker outlived the sweep's process")
+
+
+def test_parquet_table_holds_the_csv_rows(toy, tmp_path):
+    """With pyarrow (the `sweep` extra), results.parquet holds the same rows as results.csv, typed:
+    numbers as numbers, the missing values (a failed cell's metrics) as nulls."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    r = run_sweep(toy, {"a": [1.0, 20.0]}, seeds=2, out=tmp_path / "s", workers=1, progress=False)
+    table = pq.read_table(r.dir / "results.parquet").to_pylist()
+    assert [row["cell"] for row in table] == [0, 1, 2, 3]
+    assert [row["status"] for row in table] == ["ok", "ok", "failed", "failed"]
+    for got, want in zip(table, r.rows):
+        assert got["value"] == want.get("value") and got["seed"] == want["seed"]
+    assert table[2]["value"] is None and isinstance(table[0]["value"], float)
