@@ -18,14 +18,13 @@ the maps per initial state.
 
 import dataclasses
 import json
-from pathlib import Path
 
 import numpy as np
 
-from dnnism_drake.analysis.sweep_maps import fail_map, grid_map, plot_heatmap
+from dnnism_drake.analysis.sweep_maps import fail_map, grid_map, plot_heatmap, row_within
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Experiment, summary_row
-from dnnism_drake.experiments.sweep import BACKENDS, run_sweep
+from dnnism_drake.experiments.sweep import SweepRunConfig
 
 X, Y, Z0 = "plant.eta_d", "h_amplitude", "plant.x0"
 E1, SIG = "max_abs_e1_15_20", "max_abs_sigma_15_20"
@@ -44,12 +43,8 @@ class DuffingRobustnessConfig:
             moving away).
         seeds: seeds of the initial weights per point (1; seeds 0 .. N-1).
         fail_bound: a cell fails when max |e1| or max |σ| on [15, 20] s exceeds it (1e-2: A1).
-        backend: ``local`` (a process pool) or ``ray``.
-        workers: parallel cells (0: every CPU).
-        address: a Ray cluster (``ray://HEAD:10001``; empty: none).
-        sweep_dir: where the sweep goes (empty: ``sweeps/`` in the results folder; a folder of
-            your own keeps the cells across runs, so that a re-run resumes).
-        cell_files: ``metrics`` keeps only each cell's config and metrics; ``all`` everything.
+        sweep: where and how the sweep runs (backend, workers, Ray address, folder, the files
+            each cell keeps: :class:`~dnnism_drake.experiments.sweep.SweepRunConfig`).
     """
 
     duration: float = 20.0
@@ -59,11 +54,7 @@ class DuffingRobustnessConfig:
         default_factory=lambda: [[0.0, 0.0], [1.25, 0.0], [2.0, 1.0]])
     seeds: int = 1
     fail_bound: float = 1e-2
-    backend: str = "local"
-    workers: int = 0
-    address: str = ""
-    sweep_dir: str = ""
-    cell_files: str = "metrics"
+    sweep: SweepRunConfig = dataclasses.field(default_factory=SweepRunConfig)
 
     def validate(self) -> None:
         w = "DuffingRobustnessConfig"
@@ -75,26 +66,15 @@ class DuffingRobustnessConfig:
             raise ConfigError(f"{w}.initial_states={self.initial_states!r} must be a non-empty list of [x1, x2]")
         if not (isinstance(self.seeds, int) and self.seeds >= 1):
             raise ConfigError(f"{w}.seeds={self.seeds!r} must be an integer >= 1")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"{w}.backend={self.backend!r}; allowed: {', '.join(BACKENDS)}")
-        if not (isinstance(self.workers, int) and self.workers >= 0):
-            raise ConfigError(f"{w}.workers={self.workers!r} must be an integer >= 0 (0: every CPU)")
         if not (self.fail_bound > 0):
             raise ConfigError(f"{w}.fail_bound={self.fail_bound!r} must be > 0")
         if self.duration < 20.0:
             raise ConfigError(f"{w}.duration={self.duration!r} must be >= 20 s (A1's window is [15, 20] s)")
-        if self.cell_files not in ("all", "metrics"):
-            raise ConfigError(f"{w}.cell_files={self.cell_files!r}; allowed: all, metrics")
 
 
 def cell_failed(row: dict, bound: float) -> bool:
     """Not ok (failed, diverged), or max |e1| / max |σ| on [15, 20] s above ``bound``."""
-    if row.get("status") != "ok" or row.get("diverged") in (True, "True"):
-        return True
-    try:
-        return not (float(row.get(E1)) <= bound and float(row.get(SIG)) <= bound)
-    except (TypeError, ValueError):
-        return True
+    return not row_within(row, {E1: bound, SIG: bound})
 
 
 def _x0_label(text) -> str:
@@ -102,11 +82,9 @@ def _x0_label(text) -> str:
 
 
 def run(config: DuffingRobustnessConfig, results, progress: bool = True) -> dict:
-    root = Path(config.sweep_dir) if config.sweep_dir else results.path("sweeps")
     grid = {X: list(config.etas), Y: list(config.amplitudes), Z0: [list(x) for x in config.initial_states]}
-    sweep = run_sweep("duffing-dnn-ism", grid, seeds=config.seeds, duration=config.duration, out=root / "duffing",
-                      backend=config.backend, workers=config.workers or None, address=config.address or None,
-                      progress=progress, cell_files=config.cell_files)
+    sweep = config.sweep.run("duffing-dnn-ism", grid, "duffing", results, progress=progress, seeds=config.seeds,
+                             duration=config.duration)
     rows = sweep.rows
     failed = lambda r: cell_failed(r, config.fail_bound)  # noqa: E731
     e1 = np.array([float(r[E1]) for r in rows if r.get(E1) not in (None, "")])

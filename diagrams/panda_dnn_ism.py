@@ -76,10 +76,6 @@ from dnnism_drake.plants.panda.station import PandaConfig
 from dnnism_drake.plants.panda.truth import learning_series_of_run
 
 
-def _panda_default() -> PandaConfig:
-    return PandaConfig(effort_limits=False, collision_geometry=False)
-
-
 @dataclasses.dataclass
 class PandaDnnIsmConfig:
     """Configuration of ``panda-dnn-ism`` (spec-ch5 §3.3).
@@ -114,7 +110,7 @@ class PandaDnnIsmConfig:
 
     duration: float = 15.0
     controller: DnnIsmConfig = dataclasses.field(default_factory=panda_sim_config)
-    panda: PandaConfig = dataclasses.field(default_factory=_panda_default)
+    panda: PandaConfig = dataclasses.field(default_factory=PandaConfig.simulation)
     reference: PandaSimReferenceConfig = dataclasses.field(default_factory=PandaSimReferenceConfig)
     disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)
     simulation: SimulationConfig = dataclasses.field(default_factory=SimulationConfig)

@@ -47,10 +47,6 @@ from dnnism_drake.plants.panda.station import PandaConfig
 from dnnism_drake.plants.panda.truth import learning_series_of_run
 
 
-def _panda_default() -> PandaConfig:
-    return PandaConfig(effort_limits=False, collision_geometry=False)
-
-
 @dataclasses.dataclass
 class PandaLearningStudyConfig:
     """Configuration of ``panda-learning-study``.
@@ -72,7 +68,7 @@ class PandaLearningStudyConfig:
 
     duration: float = 15.0
     controller: DnnIsmConfig = dataclasses.field(default_factory=panda_sim_config)
-    panda: PandaConfig = dataclasses.field(default_factory=_panda_default)
+    panda: PandaConfig = dataclasses.field(default_factory=PandaConfig.simulation)
     reference: PandaSimReferenceConfig = dataclasses.field(default_factory=PandaSimReferenceConfig)
     disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)
     simulation: SimulationConfig = dataclasses.field(default_factory=SimulationConfig)

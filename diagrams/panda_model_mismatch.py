@@ -69,10 +69,6 @@ REPLAY_FILES = {"dnn_ism_mismatch": "replay.html", "idc_exact": "replay_idc_exac
                 "idc_mismatch": "replay_idc_mismatch.html"}
 
 
-def _nominal_default() -> PandaConfig:
-    return PandaConfig(effort_limits=False, collision_geometry=False)
-
-
 @dataclasses.dataclass
 class PandaModelMismatchConfig:
     """Configuration of ``panda-model-mismatch``.
@@ -102,7 +98,7 @@ class PandaModelMismatchConfig:
     """
 
     duration: float = 15.0
-    nominal: PandaConfig = dataclasses.field(default_factory=_nominal_default)
+    nominal: PandaConfig = dataclasses.field(default_factory=PandaConfig.simulation)
     payload_mass: float = 2.0
     payload_com: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
     mass_scale: float = 1.3

@@ -23,14 +23,13 @@ None if none), the worst and median RMS tracking error and max ||σ||, and the m
 """
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 
-from dnnism_drake.analysis.sweep_maps import fail_map, failure_frontier, grid_map, plot_heatmap
+from dnnism_drake.analysis.sweep_maps import fail_map, failure_frontier, grid_map, plot_heatmap, row_within
 from dnnism_drake.errors import ConfigError
 from dnnism_drake.experiments import Experiment, summary_row
-from dnnism_drake.experiments.sweep import BACKENDS, run_sweep
+from dnnism_drake.experiments.sweep import SweepRunConfig
 
 KINDS = ("dnn_ism", "ism_nominal", "computed_torque")
 X, Y = "payload_mass", "disturbance.scale"
@@ -54,13 +53,8 @@ class PandaRobustnessConfig:
         sigma_bound: the sliding-mode figure reported beside the failures: the points where
             max ||σ|| in the window exceeds it (5e-3: A3's bound on ||σ|| after 2 s); not a
             failure (the tracking may still hold), a loss of the §5.5.2 sliding accuracy.
-        backend: ``local`` (a process pool) or ``ray``.
-        workers: parallel cells (0: every CPU).
-        address: a Ray cluster (``ray://HEAD:10001``; empty: none).
-        sweep_dir: where the sweeps go (empty: ``sweeps/`` in the results folder). A folder
-            of your own keeps the cells across runs, so that a re-run resumes.
-        cell_files: ``metrics`` keeps only each cell's config and metrics (a cell's plots are
-            rarely looked at in a map); ``all`` keeps everything.
+        sweep: where and how the sweeps run (backend, workers, Ray address, folder, the files
+            each cell keeps: :class:`~dnnism_drake.experiments.sweep.SweepRunConfig`).
     """
 
     duration: float = 15.0
@@ -71,11 +65,7 @@ class PandaRobustnessConfig:
     window_start: float = 5.0
     fail_max_q_err: float = 1e-2
     sigma_bound: float = 5e-3
-    backend: str = "local"
-    workers: int = 0
-    address: str = ""
-    sweep_dir: str = ""
-    cell_files: str = "metrics"
+    sweep: SweepRunConfig = dataclasses.field(default_factory=SweepRunConfig)
 
     def validate(self) -> None:
         w = "PandaRobustnessConfig"
@@ -87,28 +77,17 @@ class PandaRobustnessConfig:
             raise ConfigError(f"{w}.seeds={self.seeds!r} must be an integer >= 1")
         if not self.controllers or any(k not in KINDS for k in self.controllers):
             raise ConfigError(f"{w}.controllers={self.controllers!r}; allowed: a non-empty list of {', '.join(KINDS)}")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"{w}.backend={self.backend!r}; allowed: {', '.join(BACKENDS)}")
-        if not (isinstance(self.workers, int) and self.workers >= 0):
-            raise ConfigError(f"{w}.workers={self.workers!r} must be an integer >= 0 (0: every CPU)")
         if not (self.fail_max_q_err > 0):
             raise ConfigError(f"{w}.fail_max_q_err={self.fail_max_q_err!r} must be > 0 rad")
         if not (self.sigma_bound > 0):
             raise ConfigError(f"{w}.sigma_bound={self.sigma_bound!r} must be > 0")
         if not (0 <= self.window_start < self.duration):
             raise ConfigError(f"{w}.window_start={self.window_start!r} must be in [0, duration)")
-        if self.cell_files not in ("all", "metrics"):
-            raise ConfigError(f"{w}.cell_files={self.cell_files!r}; allowed: all, metrics")
 
 
 def cell_failed(row: dict, fail_max_q_err: float) -> bool:
     """The failure criterion of a cell: not ok (failed, diverged), or the error bound exceeded."""
-    if row.get("status") != "ok" or row.get("diverged") in (True, "True"):
-        return True
-    try:
-        return not (float(row.get("max_q_err")) <= fail_max_q_err)
-    except (TypeError, ValueError):
-        return True
+    return not row_within(row, {"max_q_err": fail_max_q_err})
 
 
 def _sigma_above(row: dict, bound: float) -> bool:
@@ -149,15 +128,12 @@ def summarize_sweep(rows: list[dict], fail_max_q_err: float, sigma_bound: float 
 
 
 def run(config: PandaRobustnessConfig, results, progress: bool = True) -> dict:
-    root = Path(config.sweep_dir) if config.sweep_dir else results.path("sweeps")
     grid = {X: list(config.payload_masses), Y: list(config.disturbance_scales)}
     metrics, rows_by = {}, {}
     for kind in config.controllers:
-        sweep = run_sweep("panda-tracking", grid, seeds=config.seeds if kind == "dnn_ism" else 1,
-                          overrides=[f"controller_kind={kind}", f"window_start={config.window_start!r}"],
-                          duration=config.duration, out=root / kind, backend=config.backend,
-                          workers=config.workers or None, address=config.address or None, progress=progress,
-                          cell_files=config.cell_files)
+        sweep = config.sweep.run("panda-tracking", grid, kind, results, progress=progress,
+                                 seeds=config.seeds if kind == "dnn_ism" else 1, duration=config.duration,
+                                 overrides=[f"controller_kind={kind}", f"window_start={config.window_start!r}"])
         rows_by[kind] = sweep.rows
         metrics[kind] = summarize_sweep(sweep.rows, config.fail_max_q_err, config.sigma_bound)
         metrics[kind]["sweep_wall_time_s"] = sweep.wall_time_s

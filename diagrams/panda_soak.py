@@ -78,10 +78,6 @@ from dnnism_drake.plants.panda.references import PandaDisturbanceConfig, PandaSi
 from dnnism_drake.plants.panda.station import PandaConfig
 
 
-def _panda_default() -> PandaConfig:
-    return PandaConfig(effort_limits=False, collision_geometry=False)
-
-
 def _controller_default() -> DnnIsmConfig:
     return panda_sim_config(period=1e-3)
 
@@ -138,7 +134,7 @@ class PandaSoakConfig:
     controller: DnnIsmConfig = dataclasses.field(default_factory=_controller_default)
     learning_rate_scale: float = 0.1
     varsigma: float = 1e-2
-    panda: PandaConfig = dataclasses.field(default_factory=_panda_default)
+    panda: PandaConfig = dataclasses.field(default_factory=PandaConfig.simulation)
     reference: PandaSimReferenceConfig = dataclasses.field(default_factory=PandaSimReferenceConfig)
     disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)
     simulation: SimulationConfig = dataclasses.field(default_factory=SimulationConfig)

@@ -37,10 +37,6 @@ from dnnism_drake.plants.panda.station import PandaConfig
 CONTROLLER_KINDS = ("dnn_ism", "ism_nominal", "computed_torque")
 
 
-def _nominal_default() -> PandaConfig:
-    return PandaConfig(effort_limits=False, collision_geometry=False)
-
-
 @dataclasses.dataclass
 class PandaTrackingConfig:
     """Configuration of ``panda-tracking``.
@@ -70,7 +66,7 @@ class PandaTrackingConfig:
     controller_kind: str = "dnn_ism"
     payload_mass: float = 0.0
     payload_com: list[float] = dataclasses.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    panda: PandaConfig = dataclasses.field(default_factory=_nominal_default)
+    panda: PandaConfig = dataclasses.field(default_factory=PandaConfig.simulation)
     controller: DnnIsmConfig = dataclasses.field(default_factory=panda_sim_config)
     reference: PandaSimReferenceConfig = dataclasses.field(default_factory=PandaSimReferenceConfig)
     disturbance: PandaDisturbanceConfig = dataclasses.field(default_factory=PandaDisturbanceConfig)

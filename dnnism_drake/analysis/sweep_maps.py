@@ -26,6 +26,15 @@ def _num(v) -> float:
         return math.nan
 
 
+def row_within(row: dict, bounds: dict) -> bool:
+    """True if the cell ran to the end (``status`` ok, not ``diverged``) and every column of
+    ``bounds`` is at most its bound (a missing or non-numeric value is not within): the usual
+    "this cell passes" of a robustness map."""
+    if row.get("status") != "ok" or row.get("diverged") in (True, "True"):
+        return False
+    return all(_num(row.get(k)) <= b for k, b in bounds.items())
+
+
 def grid_axes(rows, x: str, y: str) -> tuple[list, list]:
     """The sorted distinct values of columns ``x`` and ``y``."""
     xs = sorted({_num(r[x]) for r in rows})

@@ -35,8 +35,6 @@ cluster with ``address="ray://HEAD:10001"`` (then each cell's files travel back 
 machine through Ray's object store).
 """
 
-from __future__ import annotations
-
 import csv
 import dataclasses
 import hashlib
@@ -458,12 +456,11 @@ def _read_cell(folder: Path) -> tuple[dict | None, dict]:
 def _save_record(folder: Path, cell: Cell, experiment: str, record: dict) -> None:
     from dnnism_drake.experiments.results import _jsonable
 
+    from dnnism_drake.experiments.results import prepare_results_dir
+
     files = record.pop("files", None)
-    if files is not None:
-        for p in folder.iterdir() if folder.exists() else ():
-            if p.is_file():
-                p.unlink()
-        folder.mkdir(parents=True, exist_ok=True)
+    if files is not None:   # the folder of a worker on another machine: replaces what is here
+        prepare_results_dir(folder, overwrite=True)
         for name, data in files.items():
             (folder / name).write_bytes(data)
     folder.mkdir(parents=True, exist_ok=True)
@@ -474,7 +471,47 @@ def _save_record(folder: Path, cell: Cell, experiment: str, record: dict) -> Non
     (folder / "cell.json").write_text(json.dumps(_jsonable(rec), indent=2) + "\n")
 
 
-# ---------------------------------------------------------------- the sweep
+# ---------------------------------------------------------------- the sweep of an experiment
+
+@dataclasses.dataclass
+class SweepRunConfig:
+    """Where and how an experiment that calls the sweep runs it (e.g. ``panda-robustness``): the
+    config section ``sweep`` of such an experiment (``--set sweep.workers=2``).
+
+    Attributes:
+        backend: ``local`` (a process pool) or ``ray``.
+        workers: parallel cells (0: every CPU; Ray: the cluster's).
+        address: a Ray cluster (``ray://HEAD:10001``; empty: none).
+        sweep_dir: where the sweeps go (empty: ``sweeps/`` in the experiment's results folder,
+            replaced with it by ``--overwrite``). A folder of your own keeps the cells across
+            runs, so that a re-run resumes.
+        cell_files: ``metrics`` keeps only each cell's config and metrics (a cell's plots are
+            rarely looked at in a map); ``all`` keeps everything.
+    """
+
+    backend: str = "local"
+    workers: int = 0
+    address: str = ""
+    sweep_dir: str = ""
+    cell_files: str = "metrics"
+
+    def validate(self) -> None:
+        w = "SweepRunConfig"
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"{w}.backend={self.backend!r}; allowed: {', '.join(BACKENDS)}")
+        if not (isinstance(self.workers, int) and self.workers >= 0):
+            raise ConfigError(f"{w}.workers={self.workers!r} must be an integer >= 0 (0: every CPU)")
+        if self.cell_files not in ("all", "metrics"):
+            raise ConfigError(f"{w}.cell_files={self.cell_files!r}; allowed: all, metrics")
+
+    def run(self, experiment, grid, name: str, results, *, progress: bool = True, **kwargs) -> "SweepResult":
+        """:func:`run_sweep` of ``experiment`` over ``grid`` into ``<sweep_dir or results/sweeps>/name``
+        with this section's backend, workers, address and cell files; ``kwargs`` go to
+        :func:`run_sweep` (seeds, overrides, duration, ...)."""
+        root = Path(self.sweep_dir) if self.sweep_dir else results.path("sweeps")
+        return run_sweep(experiment, grid, out=root / name, backend=self.backend, workers=self.workers or None,
+                         address=self.address or None, progress=progress, cell_files=self.cell_files, **kwargs)
+
 
 def _prepare_sweep_dir(out: Path, overwrite: bool) -> Path:
     from dnnism_drake.experiments.results import holds_run
@@ -565,17 +602,18 @@ def run_sweep(experiment, grid: dict | list | None = None, *, seeds=0, seed_key:
             todo.append(cell)
     reused = len(done)
     bar = _progress_bar(len(cells), reused, f"sweep {spec.experiment}", progress)
+    failed = [sum(1 for r, _ in done.values() if r.get("status") != "ok")]   # for the bar
 
     def finish(cell: Cell, record: dict) -> None:
         folder = cells_dir / cell.folder
         _save_record(folder, cell, spec.experiment, record)
         rec, metrics = _read_cell(folder)
         done[cell.index] = (rec or record, metrics)
+        failed[0] += done[cell.index][0].get("status") != "ok"
         if bar is not None:
             bar.update(1)
-            failed = sum(1 for r, _ in done.values() if r.get("status") != "ok")
-            if failed:
-                bar.set_postfix(failed=failed)
+            if failed[0]:
+                bar.set_postfix(failed=failed[0])
 
     try:
         if todo:

@@ -144,7 +144,7 @@ def test_panda_robustness_small_map_and_rerun(tmp_path):
     §5.5.2 disturbance too (computed torque has no disturbance rejection); the folder with its
     sweeps/ is replaced by --overwrite."""
     over = ["payload_masses=[0.0, 3.0]", "disturbance_scales=[1.0]", "controllers=[computed_torque]",
-            "window_start=1.0", "workers=1"]
+            "window_start=1.0", "sweep.workers=1"]
     m, res = run_experiment("panda-robustness", out=tmp_path / "r", duration=1.5, overrides=over, progress=False)
     s = m["computed_torque"]
     assert s["n_cells"] == 2 and (res.dir / "robustness_maps.png").is_file()

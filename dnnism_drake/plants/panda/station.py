@@ -113,6 +113,15 @@ class PandaConfig:
         return cls(locked_joints=[1, 3, 5, 7], locked_positions=[float(v) for v in locked_positions],
                    **overrides)
 
+    @classmethod
+    def simulation(cls, **overrides) -> "PandaConfig":
+        """The station of the Chapter 5 simulations (§5.5.2) and of the experiments built on them:
+        effort limits OFF, so that no clamp hides a controller's torque demand (the dissertation's
+        PyBullet runs report torques above the limits), and no collision geometry (no contact
+        in these runs; it only costs queries). Reflected inertia and gravity compensation stay
+        at their defaults."""
+        return cls(**{"effort_limits": False, "collision_geometry": False, **overrides})
+
     # ------------------------------------------------------------------ derived
     @property
     def free_joints(self) -> tuple[int, ...]:
