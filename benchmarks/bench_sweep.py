@@ -60,13 +60,14 @@ def main() -> None:
     root = Path(tempfile.mkdtemp(prefix="bench_sweep_"))
     ray_start = None
     if "ray" in backends:
-        import ray
+        from dnnism_drake.experiments.sweep import RAY_ENV, WORKER_ENV
 
-        from dnnism_drake.experiments.sweep import WORKER_ENV
+        os.environ.update(RAY_ENV)   # no usage report to the network
+        import ray
 
         t0 = time.perf_counter()
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
-                 runtime_env={"env_vars": dict(WORKER_ENV)})
+                 runtime_env={"env_vars": {**WORKER_ENV, **RAY_ENV}})
         ray_start = time.perf_counter() - t0
     runs = {(b, w): [] for b in backends for w in (1, 2)}
     for _ in range(args.reps):

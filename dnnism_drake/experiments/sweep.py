@@ -678,13 +678,20 @@ def _run_local(experiment: str, todo: list[Cell], cells_dir: Path, workers, cell
                 os.environ[k] = v
 
 
+#: Ray's usage-statistics report would go to the network: never at run time. A released Ray
+#: already turns it off in a local ``ray.init``; a nightly wheel asks, and the processes a
+#: cluster starts read this variable, so it is set explicitly.
+RAY_ENV = {"RAY_USAGE_STATS_ENABLED": "0"}
+
+
 def _run_ray(experiment: str, todo: list[Cell], cells_dir: Path, workers, address, cell_files, finish) -> None:
+    os.environ.update(RAY_ENV)   # read by ray.init (and by the processes it starts)
     import ray
 
     started = False
     if not ray.is_initialized():
         kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False,
-                      runtime_env={"env_vars": dict(WORKER_ENV)})
+                      runtime_env={"env_vars": {**WORKER_ENV, **RAY_ENV}})
         if address is not None:
             kwargs["address"] = address
         elif workers is not None:

@@ -219,6 +219,11 @@ def test_ray_backend_gives_the_local_table(toy, tmp_path):
     ray_ = run_sweep(toy, grid, seeds=2, out=tmp_path / "ray", backend="ray", workers=2, progress=False)
     assert ray_.table.read_bytes() == local.table.read_bytes()
     assert [r["status"] for r in ray_.rows] == ["ok", "ok", "failed", "failed", "ok", "ok"]
+    # no network at run time: Ray's usage report is off (a released Ray's local ray.init turns it off
+    # itself; this guards that, and the library's RAY_ENV, against a Ray that would not)
+    from ray._common.usage import usage_lib
+
+    assert not usage_lib.usage_stats_enabled()
 
 
 def test_workers_end_when_the_sweep_process_is_killed(toy, tmp_path):
